@@ -1,0 +1,136 @@
+"""The SMPL-topology humanoid: body table, joint layout and PD gains.
+
+The numbers are the SMPL neutral mean shape (see the project's humanoid spec); the character
+faces +x in its rest pose with left = +y. Body b > 0 owns three hinges about its parent-frame
+x, y, z axes applied in that order (intrinsic XYZ Euler), so DoF index = 3 * (b - 1) + axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+NUM_BODIES = 24
+NUM_DOFS = 69
+
+BODY_NAMES: tuple[str, ...] = (
+    "Pelvis",
+    "L_Hip", "L_Knee", "L_Ankle", "L_Toe",
+    "R_Hip", "R_Knee", "R_Ankle", "R_Toe",
+    "Torso", "Spine", "Chest", "Neck", "Head",
+    "L_Thorax", "L_Shoulder", "L_Elbow", "L_Wrist", "L_Hand",
+    "R_Thorax", "R_Shoulder", "R_Elbow", "R_Wrist", "R_Hand",
+)  # fmt: skip
+
+PARENT_INDICES: tuple[int, ...] = (-1, 0, 1, 2, 3, 0, 5, 6, 7, 0, 9, 10, 11, 12, 11, 14, 15, 16, 17, 11, 19, 20, 21, 22)
+
+# Offset of each body's origin from its parent's origin, in the parent frame at rest (metres).
+BODY_OFFSETS = np.array(
+    [
+        [0.0, 0.0, 0.0],
+        [-0.0068, 0.0695, -0.0914], [-0.0045, 0.0343, -0.3752], [-0.0437, -0.0136, -0.3980], [0.1193, 0.0264, -0.0558],
+        [-0.0043, -0.0677, -0.0905], [-0.0089, -0.0383, -0.3826], [-0.0423, 0.0158, -0.3984], [0.1233, -0.0254, -0.0481],
+        [-0.0267, -0.0025, 0.1090], [0.0011, 0.0055, 0.1352], [0.0254, 0.0015, 0.0529], [-0.0429, -0.0028, 0.2139],
+        [0.0513, 0.0052, 0.0650],
+        [-0.0341, 0.0788, 0.1217], [-0.0089, 0.0910, 0.0305], [-0.0275, 0.2596, -0.0128], [-0.0012, 0.2492, 0.0090],
+        [-0.0149, 0.0840, -0.0082],
+        [-0.0386, -0.0818, 0.1188], [-0.0091, -0.0960, 0.0326], [-0.0214, -0.2537, -0.0133], [-0.0056, -0.2553, 0.0078],
+        [-0.0103, -0.0846, -0.0061],
+    ],
+    dtype=np.float64,
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class BoxGeom:
+    half_extents: tuple[float, float, float]
+    center: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class CapsuleGeom:
+    """Capsule along the segment from the body origin towards ``toward_child`` (a body index)."""
+
+    radius: float
+    toward_child: int
+    start_fraction: float = 0.2
+    end_fraction: float = 0.8
+
+
+GEOMETRY: tuple[BoxGeom | CapsuleGeom, ...] = (
+    BoxGeom((0.083, 0.107, 0.072), (-0.006, 0.0, -0.012)),
+    CapsuleGeom(0.0615, 2), CapsuleGeom(0.0541, 3),
+    BoxGeom((0.085, 0.048, 0.046), (0.024, 0.023, -0.024)), BoxGeom((0.050, 0.048, 0.020), (0.025, -0.003, 0.006)),
+    CapsuleGeom(0.0606, 6), CapsuleGeom(0.0541, 7),
+    BoxGeom((0.087, 0.048, 0.048), (0.026, -0.021, -0.017)), BoxGeom((0.049, 0.048, 0.022), (0.023, 0.004, 0.005)),
+    # Trunk capsules are short (nearly spheres) so that the spine can bend without self-contact.
+    CapsuleGeom(0.077, 10, 0.4, 0.6), CapsuleGeom(0.076, 11, 0.4, 0.6), CapsuleGeom(0.100, 12, 0.35, 0.5),
+    CapsuleGeom(0.044, 13),
+    BoxGeom((0.076, 0.061, 0.115), (-0.012, -0.004, 0.088)),
+    CapsuleGeom(0.052, 15), CapsuleGeom(0.052, 16), CapsuleGeom(0.041, 17), CapsuleGeom(0.032, 18),
+    BoxGeom((0.054, 0.059, 0.016), (0.0, 0.03, 0.0)),
+    CapsuleGeom(0.051, 20), CapsuleGeom(0.053, 21), CapsuleGeom(0.041, 22), CapsuleGeom(0.033, 23),
+    BoxGeom((0.055, 0.057, 0.016), (0.0, -0.03, 0.0)),
+)  # fmt: skip
+
+DENSITY_KG_M3: tuple[float, ...] = tuple(
+    2040.0 if name in ("L_Hip", "R_Hip", "Torso", "Spine", "Chest") else 1235.0 if "Knee" in name else 1000.0
+    for name in BODY_NAMES
+)
+
+# Non-adjacent body pairs that never collide with each other (adjacent pairs are always excluded).
+SELF_COLLISION_EXCLUDES: tuple[tuple[str, str], ...] = (
+    ("Torso", "Chest"),
+    ("Head", "Chest"),
+    ("L_Shoulder", "Chest"),
+    ("R_Shoulder", "Chest"),
+    ("L_Knee", "R_Ankle"), ("L_Knee", "R_Toe"), ("L_Knee", "R_Knee"),
+    ("R_Knee", "L_Ankle"), ("R_Knee", "L_Toe"),
+    ("L_Knee", "L_Toe"), ("R_Knee", "R_Toe"),
+    ("L_Hip", "R_Hip"),
+)  # fmt: skip
+
+
+def _gains_for(name: str) -> tuple[float, float]:
+    if any(part in name for part in ("Hip", "Knee", "Ankle")):
+        return 800.0, 80.0
+    if "Toe" in name:
+        return 500.0, 50.0
+    if name in ("Torso", "Spine", "Chest"):
+        return 1000.0, 100.0
+    if any(part in name for part in ("Wrist", "Hand")):
+        return 300.0, 30.0
+    return 500.0, 50.0  # Neck, Head, Thorax, Shoulder, Elbow
+
+
+# (69,) PD gains in DoF order: stiffness (N*m/rad) and damping (N*m*s/rad).
+DOF_STIFFNESS = np.repeat([_gains_for(n)[0] for n in BODY_NAMES[1:]], 3).astype(np.float32)
+DOF_DAMPING = np.repeat([_gains_for(n)[1] for n in BODY_NAMES[1:]], 3).astype(np.float32)
+EFFORT_LIMIT_NM = 500.0
+ARMATURE = 0.02
+
+DOF_NAMES: tuple[str, ...] = tuple(f"{name}_{axis}" for name in BODY_NAMES[1:] for axis in "xyz")
+
+# Bodies that early termination and success checks ignore (they legitimately deviate most).
+FEET_BODY_NAMES = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
+HAND_BODY_NAMES = ("L_Hand", "R_Hand")
+
+
+def body_index(name: str) -> int:
+    try:
+        return BODY_NAMES.index(name)
+    except ValueError:
+        raise KeyError(f"unknown body {name!r}; bodies are {', '.join(BODY_NAMES)}") from None
+
+
+def dof_slice(name: str) -> slice:
+    """The three DoF indices (x, y, z hinges) of a non-root body."""
+    b = body_index(name)
+    if b == 0:
+        raise KeyError("the Pelvis is the free root and has no hinge DoFs")
+    return slice(3 * (b - 1), 3 * b)
+
+
+def children_of(index: int) -> list[int]:
+    return [b for b, p in enumerate(PARENT_INDICES) if p == index]

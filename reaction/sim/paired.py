@@ -1,0 +1,391 @@
+"""Batched paired-humanoid simulation on Newton's SolverMuJoCo.
+
+W worlds, each holding H = 2 SMPL humanoids (actor = 0, reactor = 1) that collide with each other
+and with the ground, never with another world. This module is the project's single Warp <-> Torch
+boundary: every tensor it hands out is a zero-copy ``wp.to_torch`` view of Newton's own arrays
+(or of arrays it owns), so writing to a view changes the simulation.
+
+Layouts (leading shape (W, H)):
+    body_pose_w      (W, H, 24, 7)  body origin position (m) and rotation (x, y, z, w), world frame
+    body_twist_w     (W, H, 24, 6)  Newton body twist: COM linear velocity (m/s), angular velocity (rad/s)
+    joint_q          (W, H, 76)     root position (3), root rotation (4), 69 hinge angles (rad)
+    joint_qd         (W, H, 75)     root COM linear velocity (3, world), root angular velocity (3), 69 hinge rates
+    pd_target        (W, H, 69)     PD position targets (rad)
+    partner_force_w  (W, H, 24, 3)  contact force on each body from the partner (N), last substep
+    ground_force_w   (W, H, 24, 3)  contact force on each body from the ground (N), last substep
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import torch
+import warp as wp
+
+from reaction.humanoid import skeleton as sk
+from reaction.humanoid.mjcf import HumanoidConfig, humanoid_mjcf, rest_root_height
+from reaction.math import quat_apply
+from reaction.sim.contact_kernels import accumulate_contact_forces
+
+HUMANOIDS_PER_WORLD = 2
+ROOT_COORDS = 7  # position (3) + quaternion (4)
+ROOT_DOFS = 6
+COORDS_PER_HUMANOID = ROOT_COORDS + sk.NUM_DOFS
+DOFS_PER_HUMANOID = ROOT_DOFS + sk.NUM_DOFS
+
+
+class SimulationInputError(ValueError):
+    """A caller handed the simulation a tensor or index it cannot accept."""
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """MuJoCo-Warp settings (see the humanoid spec's solver section)."""
+
+    integrator: str = "implicitfast"
+    cone: str = "pyramidal"
+    impratio: float = 10.0
+    iterations: int = 50
+    ls_iterations: int = 20
+    njmax_per_world: int = 450
+    nconmax_per_world: int = 300
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """A batch of paired-humanoid worlds.
+
+    num_worlds: W, the number of independent worlds.
+    device: Warp device name ("cpu", "cuda", "cuda:1"); tensors live there.
+    physics_hz / control_hz: solver rate and PD-target rate; their ratio is the decimation.
+    partner_offset_m: reactor root placement relative to the actor at rest, world frame.
+    check_inputs: validate tensors handed to step/reset (NaN checks cost one host sync each).
+    """
+
+    num_worlds: int = 2
+    device: str = "cpu"
+    physics_hz: float = 120.0
+    control_hz: float = 30.0
+    actor: HumanoidConfig = field(default_factory=HumanoidConfig)
+    reactor: HumanoidConfig = field(default_factory=HumanoidConfig)
+    partner_offset_m: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    use_cuda_graph: bool = True
+    check_inputs: bool = True
+    seed: int = 0
+
+    @property
+    def decimation(self) -> int:
+        return int(round(self.physics_hz / self.control_hz))
+
+    @property
+    def physics_dt(self) -> float:
+        return 1.0 / self.physics_hz
+
+    @property
+    def control_dt(self) -> float:
+        return 1.0 / self.control_hz
+
+    def validate(self) -> None:
+        if self.num_worlds < 1:
+            raise ValueError(f"num_worlds must be at least 1, got {self.num_worlds}")
+        ratio = self.physics_hz / self.control_hz
+        if self.control_hz <= 0 or abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError(f"physics_hz ({self.physics_hz}) must be a positive multiple of control_hz ({self.control_hz})")
+
+
+def resolve_device(name: str) -> wp.context.Device:
+    """Warp device for a name, with an error that lists what this machine has."""
+    try:
+        return wp.get_device(name)
+    except Exception as error:  # Warp raises RuntimeError/ValueError depending on the name
+        available = ", ".join(str(d) for d in wp.get_devices())
+        raise ValueError(f"unknown or unavailable device {name!r}; this machine has: {available}") from error
+
+
+def build_pair_builder(config: SimConfig):
+    """Newton ModelBuilder holding one actor + reactor pair (one world's content)."""
+    import newton
+
+    actor_root = (0.0, 0.0, rest_root_height(config.actor))
+    offset = config.partner_offset_m
+    reactor_root = (offset[0], offset[1], rest_root_height(config.reactor) + offset[2])
+    xml = humanoid_mjcf((config.actor, config.reactor), ("actor/", "reactor/"), (actor_root, reactor_root))
+    builder = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
+    builder.add_mjcf(xml, enable_self_collisions=True, parse_mujoco_options=False)
+    if builder.body_count != HUMANOIDS_PER_WORLD * sk.NUM_BODIES or builder.joint_dof_count != HUMANOIDS_PER_WORLD * DOFS_PER_HUMANOID:
+        raise RuntimeError(f"unexpected humanoid layout: {builder.body_count} bodies, {builder.joint_dof_count} DoFs")
+    for humanoid in range(HUMANOIDS_PER_WORLD):
+        first = humanoid * DOFS_PER_HUMANOID + ROOT_DOFS
+        for dof in range(sk.NUM_DOFS):
+            builder.joint_target_ke[first + dof] = float(sk.DOF_STIFFNESS[dof])
+            builder.joint_target_kd[first + dof] = float(sk.DOF_DAMPING[dof])
+            builder.joint_target_mode[first + dof] = int(newton.JointTargetMode.POSITION)
+            builder.joint_effort_limit[first + dof] = sk.EFFORT_LIMIT_NM
+    return builder
+
+
+class PairedSimulation:
+    """N worlds x (actor, reactor), stepped at control rate with PD targets from one tensor."""
+
+    def __init__(self, config: SimConfig):
+        import newton
+
+        config.validate()
+        self.config = config
+        self.device = resolve_device(config.device)
+        self.torch_device = torch.device("cuda", self.device.ordinal) if self.device.is_cuda else torch.device("cpu")
+        self.num_worlds = config.num_worlds
+        self._newton = newton
+
+        pair = build_pair_builder(config)
+        builder = newton.ModelBuilder()
+        builder.replicate(pair, config.num_worlds)
+        builder.add_ground_plane(cfg=newton.ModelBuilder.ShapeConfig(mu=config.actor.friction))
+        with wp.ScopedDevice(self.device):
+            self.model = builder.finalize(device=self.device)
+            solver_cfg = config.solver
+            self.solver = newton.solvers.SolverMuJoCo(
+                self.model,
+                integrator=solver_cfg.integrator,
+                cone=solver_cfg.cone,
+                impratio=solver_cfg.impratio,
+                iterations=solver_cfg.iterations,
+                ls_iterations=solver_cfg.ls_iterations,
+                njmax=solver_cfg.njmax_per_world,
+                nconmax=solver_cfg.nconmax_per_world,
+            )
+            self.state_0 = self.model.state()
+            self.state_1 = self.model.state()
+            self.control = self.model.control()
+            newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state_0)
+            pipeline = newton.CollisionPipeline(self.model, rigid_contact_max=self.solver.get_max_contact_count())
+            self.contacts = pipeline.contacts()
+            kinds = {self.solver.ObservableKind.CONTACT_F}
+            self.observables = self.solver.observables(kinds, contacts=self.contacts)
+            rows = self.num_worlds * HUMANOIDS_PER_WORLD * sk.NUM_BODIES
+            self._partner_force = wp.zeros(rows, dtype=wp.vec3)
+            self._ground_force = wp.zeros(rows, dtype=wp.vec3)
+            self._partner_contacts = wp.zeros(self.num_worlds, dtype=wp.int32)
+            self._cross_world_contacts = wp.zeros(1, dtype=wp.int32)
+            self._world_mask = wp.zeros(self.num_worlds + 1, dtype=wp.bool)
+            self._humanoid_mask = wp.zeros(self.num_worlds * HUMANOIDS_PER_WORLD, dtype=wp.bool)
+
+        self._bind_views()
+        self._default_joint_q = self.joint_q.clone()
+        # Body COM offsets in the body frame, (W, H, 24, 3): converts origin and COM velocities.
+        self.body_com_b = wp.to_torch(self.model.body_com).view(self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_BODIES, 3)
+        self.pd_target.copy_(self.joint_angles)
+        self.graph = None
+        if self.device.is_cuda and config.use_cuda_graph:
+            self._substeps()  # compile kernels and allocate outside the capture
+            with wp.ScopedDevice(self.device), wp.ScopedCapture() as capture:
+                self._substeps()
+            self.graph = capture.graph
+            self.reset_worlds(torch.arange(self.num_worlds, device=self.torch_device), **self.default_reset_state())
+
+    # ----------------------------------------------------------------------------------------
+    # Views
+    def _bind_views(self) -> None:
+        W, H, B = self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_BODIES
+        self.body_pose_w = wp.to_torch(self.state_0.body_q).view(W, H, B, 7)
+        self.body_twist_w = wp.to_torch(self.state_0.body_qd).view(W, H, B, 6)
+        self.joint_q = wp.to_torch(self.state_0.joint_q).view(W, H, COORDS_PER_HUMANOID)
+        self.joint_qd = wp.to_torch(self.state_0.joint_qd).view(W, H, DOFS_PER_HUMANOID)
+        self.control_target = wp.to_torch(self.control.joint_target_q).view(W, H, -1)
+        self.pd_target = self.control_target[..., -sk.NUM_DOFS :]
+        self.joint_torque = wp.to_torch(self.solver.mjw_data.actuator_force).view(W, H, -1) if hasattr(self.solver, "mjw_data") else None
+        self.partner_force_w = wp.to_torch(self._partner_force).view(W, H, B, 3)
+        self.ground_force_w = wp.to_torch(self._ground_force).view(W, H, B, 3)
+        self.partner_contacts_per_world = wp.to_torch(self._partner_contacts)
+        self.cross_world_contacts = wp.to_torch(self._cross_world_contacts)
+
+    @property
+    def body_pos_w(self) -> torch.Tensor:
+        """(W, H, 24, 3) body origin positions (m), a view."""
+        return self.body_pose_w[..., :3]
+
+    @property
+    def body_quat_w(self) -> torch.Tensor:
+        """(W, H, 24, 4) body rotations (x, y, z, w), a view."""
+        return self.body_pose_w[..., 3:7]
+
+    @property
+    def body_ang_vel_w(self) -> torch.Tensor:
+        """(W, H, 24, 3) body angular velocities (rad/s), a view."""
+        return self.body_twist_w[..., 3:6]
+
+    @property
+    def body_lin_vel_w(self) -> torch.Tensor:
+        """(W, H, 24, 3) linear velocity of each body's origin (m/s); computed from the COM twist."""
+        com_offset_w = quat_apply(self.body_quat_w, self.body_com_b)
+        return self.body_twist_w[..., :3] - torch.cross(self.body_ang_vel_w, com_offset_w, dim=-1)
+
+    @property
+    def root_pos_w(self) -> torch.Tensor:
+        return self.joint_q[..., 0:3]
+
+    @property
+    def root_quat_w(self) -> torch.Tensor:
+        return self.joint_q[..., 3:7]
+
+    @property
+    def joint_angles(self) -> torch.Tensor:
+        """(W, H, 69) hinge angles (rad), a view."""
+        return self.joint_q[..., ROOT_COORDS:]
+
+    @property
+    def joint_velocities(self) -> torch.Tensor:
+        """(W, H, 69) hinge rates (rad/s), a view."""
+        return self.joint_qd[..., ROOT_DOFS:]
+
+    # ----------------------------------------------------------------------------------------
+    # Stepping
+    def _substeps(self) -> None:
+        dt = self.config.physics_dt
+        for substep in range(self.config.decimation):
+            last = substep == self.config.decimation - 1
+            self.solver.step(self.state_0, self.state_1, self.control, self.contacts, dt, observables=self.observables if last else None)
+            self.state_0, self.state_1 = self.state_1, self.state_0
+        if self.config.decimation % 2 == 1:
+            # Keep the views bound to state_0's arrays: copy the result back after an odd count.
+            self.state_0, self.state_1 = self.state_1, self.state_0
+            self.state_0.assign(self.state_1)
+        self._sort_contacts()
+
+    def _sort_contacts(self) -> None:
+        self._partner_force.zero_()
+        self._ground_force.zero_()
+        self._partner_contacts.zero_()
+        wp.launch(
+            accumulate_contact_forces,
+            dim=self.contacts.rigid_contact_max,
+            inputs=[
+                self.contacts.rigid_contact_count,
+                self.contacts.rigid_contact_shape0,
+                self.contacts.rigid_contact_shape1,
+                self.observables.contact_f,
+                self.model.shape_body,
+                sk.NUM_BODIES,
+                HUMANOIDS_PER_WORLD,
+            ],
+            outputs=[self._partner_force, self._ground_force, self._partner_contacts, self._cross_world_contacts],
+            device=self.device,
+        )
+
+    def step(self, pd_target: torch.Tensor | None = None) -> None:
+        """Advance one control step (decimation physics substeps) with PD targets (W, H, 69) in rad."""
+        if pd_target is not None:
+            self._check_tensor("pd_target", pd_target, (self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_DOFS))
+            self.pd_target.copy_(pd_target)
+        with wp.ScopedDevice(self.device):
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+            else:
+                self._substeps()
+
+    # ----------------------------------------------------------------------------------------
+    # Reset
+    def default_reset_state(self, num: int | None = None) -> dict[str, torch.Tensor]:
+        """Rest pose of both humanoids at their build placement, for ``num`` worlds (default all)."""
+        num = self.num_worlds if num is None else num
+        q = self._default_joint_q[:1].expand(num, -1, -1)
+        return {
+            "root_pos_w": q[..., 0:3].clone(),
+            "root_quat_w": q[..., 3:7].clone(),
+            "joint_angles": q[..., ROOT_COORDS:].clone(),
+        }
+
+    def reset_worlds(
+        self,
+        world_ids: torch.Tensor,
+        root_pos_w: torch.Tensor,
+        root_quat_w: torch.Tensor,
+        joint_angles: torch.Tensor,
+        root_lin_vel_w: torch.Tensor | None = None,
+        root_ang_vel_w: torch.Tensor | None = None,
+        joint_velocities: torch.Tensor | None = None,
+    ) -> None:
+        """Put the chosen worlds exactly into the given state; other worlds are untouched.
+
+        world_ids: (n,) long indices (or a (W,) bool mask). Per-world tensors have leading (n, 2):
+        root_pos_w (n, 2, 3) m, root_quat_w (n, 2, 4) xyzw, joint_angles (n, 2, 69) rad,
+        root_lin_vel_w (n, 2, 3) m/s of the pelvis origin, root_ang_vel_w (n, 2, 3) rad/s,
+        joint_velocities (n, 2, 69) rad/s (velocities default to zero). PD targets of the reset
+        worlds are set to the given joint angles.
+        """
+        world_ids = self._check_world_ids(world_ids)
+        n = world_ids.shape[0]
+        H = HUMANOIDS_PER_WORLD
+        self._check_tensor("root_pos_w", root_pos_w, (n, H, 3))
+        self._check_tensor("root_quat_w", root_quat_w, (n, H, 4))
+        self._check_tensor("joint_angles", joint_angles, (n, H, sk.NUM_DOFS))
+        zeros3 = torch.zeros(n, H, 3, device=self.torch_device)
+        root_lin_vel_w = zeros3 if root_lin_vel_w is None else root_lin_vel_w
+        root_ang_vel_w = zeros3 if root_ang_vel_w is None else root_ang_vel_w
+        if joint_velocities is None:
+            joint_velocities = torch.zeros(n, H, sk.NUM_DOFS, device=self.torch_device)
+        self._check_tensor("root_lin_vel_w", root_lin_vel_w, (n, H, 3))
+        self._check_tensor("root_ang_vel_w", root_ang_vel_w, (n, H, 3))
+        self._check_tensor("joint_velocities", joint_velocities, (n, H, sk.NUM_DOFS))
+
+        root_quat_w = root_quat_w / root_quat_w.norm(dim=-1, keepdim=True)
+        # Newton's free-joint velocity is referenced at the pelvis COM.
+        pelvis_com_w = quat_apply(root_quat_w, self.body_com_b[world_ids, :, 0])
+        root_com_vel_w = root_lin_vel_w + torch.cross(root_ang_vel_w, pelvis_com_w, dim=-1)
+        self.joint_q[world_ids] = torch.cat([root_pos_w, root_quat_w, joint_angles], dim=-1)
+        self.joint_qd[world_ids] = torch.cat([root_com_vel_w, root_ang_vel_w, joint_velocities], dim=-1)
+        self.pd_target[world_ids] = joint_angles
+
+        world_mask = wp.to_torch(self._world_mask)
+        world_mask.zero_()
+        world_mask[world_ids] = True
+        humanoid_mask = wp.to_torch(self._humanoid_mask).view(self.num_worlds, H)
+        humanoid_mask.copy_(world_mask[: self.num_worlds, None].expand(-1, H))
+        with wp.ScopedDevice(self.device):
+            # Clear MuJoCo's warm start and applied forces of these worlds so the reset is exact.
+            self.solver.reset(self.state_0, world_mask=self._world_mask, flags=self._newton.StateFlags.NONE)
+            self._newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._humanoid_mask)
+        self.partner_force_w[world_ids] = 0.0
+        self.ground_force_w[world_ids] = 0.0
+        self.partner_contacts_per_world[world_ids] = 0
+
+    # ----------------------------------------------------------------------------------------
+    # Input checks: shapes are free; NaN checks sync with the host, so they can be switched off.
+    def _check_tensor(self, name: str, value: torch.Tensor, shape: tuple[int, ...]) -> None:
+        if not isinstance(value, torch.Tensor):
+            raise SimulationInputError(f"{name} must be a torch.Tensor of shape {shape}, got {type(value).__name__}")
+        if tuple(value.shape) != shape:
+            raise SimulationInputError(f"{name} must have shape {shape}, got {tuple(value.shape)}")
+        if value.device != self.torch_device:
+            raise SimulationInputError(f"{name} is on {value.device}, the simulation runs on {self.torch_device}")
+        if self.config.check_inputs and not bool(torch.isfinite(value).all()):
+            raise SimulationInputError(f"{name} contains NaN or infinite values")
+
+    def _check_world_ids(self, world_ids: torch.Tensor) -> torch.Tensor:
+        if not isinstance(world_ids, torch.Tensor):
+            world_ids = torch.as_tensor(world_ids)
+        if world_ids.dtype == torch.bool:
+            if world_ids.shape != (self.num_worlds,):
+                raise SimulationInputError(f"a world mask must have shape ({self.num_worlds},), got {tuple(world_ids.shape)}")
+            world_ids = world_ids.nonzero().squeeze(-1)
+        world_ids = world_ids.to(self.torch_device, torch.long).reshape(-1)
+        if self.config.check_inputs and world_ids.numel() > 0:
+            low, high = int(world_ids.min()), int(world_ids.max())
+            if low < 0 or high >= self.num_worlds:
+                raise SimulationInputError(f"world index out of range: got [{low}, {high}] for {self.num_worlds} worlds")
+        return world_ids
+
+    # ----------------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        masses = wp.to_torch(self.model.body_mass).view(self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_BODIES)
+        return {
+            "worlds": self.num_worlds,
+            "device": str(self.device),
+            "physics_hz": self.config.physics_hz,
+            "control_hz": self.config.control_hz,
+            "humanoid_mass_kg": [float(m) for m in masses[0].sum(-1).cpu()],
+            "config": dataclasses.asdict(self.config),
+        }

@@ -1,0 +1,140 @@
+"""The batched paired-humanoid simulation on the Warp CPU device."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import warp as wp
+
+from reaction.humanoid import NUM_DOFS
+from reaction.humanoid import skeleton as sk
+from reaction.sim import PairedSimulation, SimConfig, SimulationInputError
+
+GRAVITY = 9.81
+
+
+@pytest.fixture(scope="module")
+def sim() -> PairedSimulation:
+    return PairedSimulation(SimConfig(num_worlds=3))
+
+
+def _reset_all(sim: PairedSimulation) -> None:
+    sim.reset_worlds(torch.arange(sim.num_worlds), **sim.default_reset_state())
+
+
+def test_rest_pose_under_pd_stays_standing_for_two_seconds(sim):
+    _reset_all(sim)
+    mass = sum(sim.summary()["humanoid_mass_kg"]) / 2
+    support = []
+    for step in range(int(2.0 * sim.config.control_hz)):
+        sim.step()
+        if step >= 30:
+            support.append(sim.ground_force_w[..., 2].sum(-1))
+    pelvis_height = sim.body_pos_w[..., 0, 2]
+    assert torch.isfinite(sim.body_pose_w).all()
+    assert (pelvis_height > 0.8).all(), pelvis_height
+    # The ground carries the body weight (averaged over the last second).
+    mean_support = torch.stack(support).mean(0)
+    assert torch.allclose(mean_support, torch.full_like(mean_support, mass * GRAVITY), rtol=0.2), mean_support
+    # Standing still: no drift of the feet.
+    assert sim.body_lin_vel_w.norm(dim=-1).max() < 0.2
+
+
+def test_changed_pd_target_moves_its_joint(sim):
+    _reset_all(sim)
+    elbow_bend = sk.dof_slice("L_Elbow").start + 2  # z hinge bends the T-pose forearm forward
+    target = sim.pd_target.clone()
+    target[0, 0, elbow_bend] = 1.2
+    for _ in range(15):
+        sim.step(target)
+    moved = sim.joint_angles[0, 0, elbow_bend]
+    assert moved > 0.9, moved
+    # Everything else keeps its target: the same joint of the other humanoids did not move.
+    assert sim.joint_angles[1:, :, elbow_bend].abs().max() < 0.05
+    assert sim.joint_angles[0, 1, elbow_bend].abs() < 0.05
+
+
+def test_masked_reset_restores_given_state_and_leaves_other_worlds(sim):
+    _reset_all(sim)
+    generator = torch.Generator().manual_seed(1)
+    target = sim.pd_target + 0.2 * torch.randn(sim.pd_target.shape, generator=generator)
+    for _ in range(5):
+        sim.step(target)
+    untouched_q = sim.joint_q[[0, 2]].clone()
+    untouched_pose = sim.body_pose_w[[0, 2]].clone()
+
+    given = sim.default_reset_state(1)
+    given["root_pos_w"] += torch.tensor([0.5, -0.3, 0.01])
+    given["joint_angles"] = 0.3 * torch.rand(1, 2, NUM_DOFS, generator=generator)
+    root_lin_vel = torch.tensor([[[0.4, 0.0, 0.0], [0.0, -0.2, 0.0]]])
+    sim.reset_worlds(torch.tensor([1]), root_lin_vel_w=root_lin_vel, **given)
+
+    assert torch.equal(sim.joint_q[1, :, :3], given["root_pos_w"][0])
+    assert torch.equal(sim.joint_angles[1], given["joint_angles"][0])
+    assert torch.equal(sim.pd_target[1], given["joint_angles"][0])
+    assert torch.allclose(sim.body_lin_vel_w[1, :, 0], root_lin_vel[0], atol=1e-5)
+    assert torch.equal(sim.joint_q[[0, 2]], untouched_q)
+    assert torch.equal(sim.body_pose_w[[0, 2]], untouched_pose)
+    # Body poses of the reset world follow from the new joint state (FK ran for it).
+    assert torch.allclose(sim.body_pos_w[1, :, 0], given["root_pos_w"][0], atol=1e-6)
+
+
+def test_reset_then_same_targets_replays_exactly(sim):
+    """Determinism: the same reset and targets reproduce a trajectory bit for bit."""
+    generator = torch.Generator().manual_seed(2)
+    targets = [0.3 * torch.randn(sim.pd_target.shape, generator=generator) for _ in range(6)]
+    trajectories = []
+    for _ in range(2):
+        _reset_all(sim)
+        for target in targets:
+            sim.step(target)
+        trajectories.append(sim.body_pose_w.clone())
+    assert torch.equal(trajectories[0], trajectories[1])
+
+
+def test_torch_view_write_changes_warp_state(sim):
+    _reset_all(sim)
+    sim.joint_q[2, 1, 0] = 7.5
+    assert sim.state_0.joint_q.numpy()[2 * 2 * 76 + 76] == pytest.approx(7.5)
+    sim.pd_target[0, 0, 4] = 0.25
+    assert sim.control.joint_target_q.numpy()[7 + 4] == pytest.approx(0.25)
+    assert wp.to_torch(sim.state_0.body_q).data_ptr() == sim.body_pose_w.data_ptr()
+
+
+def test_bad_inputs_are_reported_clearly(sim):
+    with pytest.raises(SimulationInputError, match=r"shape \(3, 2, 69\)"):
+        sim.step(torch.zeros(3, 69))
+    bad = sim.pd_target.clone()
+    bad[1, 0, 3] = float("nan")
+    with pytest.raises(SimulationInputError, match="NaN"):
+        sim.step(bad)
+    with pytest.raises(SimulationInputError, match="out of range"):
+        sim.reset_worlds(torch.tensor([3]), **sim.default_reset_state(1))
+    with pytest.raises(SimulationInputError, match="root_quat_w"):
+        state = sim.default_reset_state(1)
+        state["root_quat_w"] = torch.zeros(1, 2, 3)
+        sim.reset_worlds(torch.tensor([0]), **state)
+    with pytest.raises(ValueError, match="unknown or unavailable device"):
+        PairedSimulation(SimConfig(num_worlds=1, device="tpu:7"))
+    with pytest.raises(ValueError, match="multiple of control_hz"):
+        SimConfig(physics_hz=100.0, control_hz=30.0).validate()
+
+
+def test_partners_arm_in_arm_touch_but_worlds_never_collide():
+    # Side by side in T-pose, the actor's left hand overlaps the reactor's right hand by ~1 cm.
+    # All worlds share the same place in space, so a cross-world contact would show at once.
+    sim = PairedSimulation(SimConfig(num_worlds=2, partner_offset_m=(0.0, 1.70, 0.0)))
+    sim.cross_world_contacts.zero_()
+    touched = torch.zeros(2, dtype=torch.bool)
+    hand_force = torch.zeros(2, 3)
+    for _ in range(4):
+        sim.step()
+        touched |= sim.partner_contacts_per_world > 0
+        hand_force += sim.partner_force_w[:, 0, sk.body_index("L_Hand")]
+    assert touched.all()
+    assert int(sim.cross_world_contacts[0]) == 0
+    # Partner contact pushes the actor's hand away from the reactor (towards -y).
+    assert (hand_force[:, 1] < 0).all(), hand_force
+    # Newton's third law across partners: the forces of one world sum to zero.
+    total = sim.partner_force_w.sum(dim=(1, 2))
+    assert total.abs().max() < 1e-3 * max(1.0, float(sim.partner_force_w.abs().max()))

@@ -1,0 +1,64 @@
+"""The `physreaction` command: one entry point, subcommands as typed dataclasses (tyro).
+
+Each subcommand is a pair (arguments dataclass, runner); the runner lives in its own module and
+is imported only when that subcommand runs, so `physreaction --help` stays instant.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Command:
+    words: tuple[str, ...]
+    module: str
+    args_class: str
+    runner: str
+    summary: str
+
+
+COMMANDS: tuple[Command, ...] = (
+    Command(("demo",), "tools.demo", "DemoArgs", "run_demo", "main job: a built-in interaction pair, simulated, exported and pictured"),
+    Command(("bench", "sim"), "tools.bench", "BenchSimArgs", "run_bench_sim", "throughput of the paired simulation vs the bare solver (JSON)"),
+    Command(("bench", "motion"), "tools.bench_motion", "BenchMotionArgs", "run_bench_motion", "motion library queries per second (JSON)"),
+    Command(("data", "convert"), "tools.data", "ConvertArgs", "run_convert", "convert InterHuman/Chi3D/AMASS/BVH into canonical paired clips"),
+    Command(("data", "info"), "tools.data", "InfoArgs", "run_info", "describe a canonical clip file"),
+    Command(("data", "builtin"), "tools.data", "BuiltinArgs", "run_builtin", "write the built-in procedural interactions as clips"),
+    Command(("export", "usd"), "tools.inspect", "ExportUsdArgs", "run_export_usd", "write a clip or rollout as a USD scene"),
+    Command(("render",), "tools.inspect", "RenderArgs", "run_render", "render a clip or rollout to PNG / GIF / MP4"),
+)
+
+
+def _usage() -> str:
+    lines = ["usage: physreaction COMMAND [--help] [ARGS]", "", "commands:"]
+    width = max(len(" ".join(c.words)) for c in COMMANDS)
+    for command in COMMANDS:
+        lines.append(f"  {' '.join(command.words):<{width}}  {command.summary}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    for command in sorted(COMMANDS, key=lambda c: -len(c.words)):
+        n = len(command.words)
+        if tuple(argv[:n]) == command.words:
+            import tyro
+
+            module = importlib.import_module(command.module)
+            args_class = getattr(module, command.args_class)
+            args = tyro.cli(args_class, args=argv[n:], prog=f"physreaction {' '.join(command.words)}", description=command.summary)
+            result = getattr(module, command.runner)(args)
+            return result if isinstance(result, int) else 0
+    print(f"physreaction: unknown command {' '.join(argv[:2])!r}\n", file=sys.stderr)
+    print(_usage(), file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
