@@ -17,6 +17,7 @@ Layouts (leading shape (W, H)):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from dataclasses import dataclass, field
 
@@ -179,10 +180,12 @@ class PairedSimulation:
         self.body_com_b = wp.to_torch(self.model.body_com).view(self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_BODIES, 3)
         self.pd_target.copy_(self.joint_angles)
         self.graph = None
+        self._warp_stream = wp.get_stream(self.device) if self.device.is_cuda else None
         if self.device.is_cuda and config.use_cuda_graph:
-            self._substeps()  # compile kernels and allocate outside the capture
-            with wp.ScopedDevice(self.device), wp.ScopedCapture() as capture:
-                self._substeps()
+            with self._warp_scope(), wp.ScopedDevice(self.device):
+                self._substeps()  # compile kernels and allocate outside the capture
+                with wp.ScopedCapture() as capture:
+                    self._substeps()
             self.graph = capture.graph
             self.reset_worlds(torch.arange(self.num_worlds, device=self.torch_device), **self.default_reset_state())
 
@@ -280,11 +283,24 @@ class PairedSimulation:
         if pd_target is not None:
             self._check_tensor("pd_target", pd_target, (self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_DOFS))
             self.pd_target.copy_(pd_target)
-        with wp.ScopedDevice(self.device):
+        with self._warp_scope(), wp.ScopedDevice(self.device):
             if self.graph is not None:
                 wp.capture_launch(self.graph)
             else:
                 self._substeps()
+
+    @contextlib.contextmanager
+    def _warp_scope(self):
+        """Order Warp's stream after Torch's queued work and Torch's after Warp's (no host sync)."""
+        if self._warp_stream is None:
+            yield
+            return
+        torch_stream = torch.cuda.current_stream(self.torch_device)
+        self._warp_stream.wait_stream(wp.stream_from_torch(torch_stream))
+        try:
+            yield
+        finally:
+            torch_stream.wait_stream(wp.stream_to_torch(self._warp_stream))
 
     # ----------------------------------------------------------------------------------------
     # Reset
@@ -344,7 +360,7 @@ class PairedSimulation:
         world_mask[world_ids] = True
         humanoid_mask = wp.to_torch(self._humanoid_mask).view(self.num_worlds, H)
         humanoid_mask.copy_(world_mask[: self.num_worlds, None].expand(-1, H))
-        with wp.ScopedDevice(self.device):
+        with self._warp_scope(), wp.ScopedDevice(self.device):
             # Clear MuJoCo's warm start and applied forces of these worlds so the reset is exact.
             self.solver.reset(self.state_0, world_mask=self._world_mask, flags=self._newton.StateFlags.NONE)
             self._newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._humanoid_mask)
