@@ -7,7 +7,15 @@ import numpy as np
 import pytest
 import torch
 
-from reaction.humanoid import BODY_NAMES, NUM_BODIES, NUM_DOFS, HumanoidConfig, HumanoidKinematics, humanoid_mjcf, rest_root_height
+from reaction.humanoid import (
+    BODY_NAMES,
+    NUM_BODIES,
+    NUM_DOFS,
+    HumanoidConfig,
+    HumanoidKinematics,
+    humanoid_mjcf,
+    rest_root_height,
+)
 from reaction.humanoid import skeleton as sk
 
 

@@ -1,0 +1,140 @@
+"""MotionLibrary: many clips packed on one device, answering batched (clip, time) queries.
+
+Frames of all clips are concatenated along one axis; a query gathers the two frames around each
+requested time and blends them (linear for positions, velocities and angle differences, slerp for
+rotations). No Python loop runs over clips or environments in a query.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reaction.math import quat_slerp
+from reaction.motion.clip import InteractionClip
+from reaction.motion.errors import MotionDataError
+
+_BLENDED = ("root_pos_w", "body_pos_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities")
+_SLERPED = ("root_quat_w", "body_quat_w")
+
+
+@dataclass
+class MotionState:
+    """Reference state of every person for a batch of queries; each tensor is (N, P, ...)."""
+
+    root_pos_w: torch.Tensor
+    root_quat_w: torch.Tensor
+    joint_angles: torch.Tensor
+    joint_velocities: torch.Tensor
+    body_pos_w: torch.Tensor
+    body_quat_w: torch.Tensor
+    body_lin_vel_w: torch.Tensor
+    body_ang_vel_w: torch.Tensor
+    foot_contact: torch.Tensor
+
+
+def find_clip_files(inputs: list[str | os.PathLike]) -> list[Path]:
+    """Canonical clip files from files and folders (searched recursively for *.npz)."""
+    files: list[Path] = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(path.rglob("*.npz"))
+            if not found:
+                raise MotionDataError(path, "folder holds no clip files (*.npz)")
+            files.extend(found)
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise MotionDataError(path, "no such file or folder")
+    if not files:
+        raise MotionDataError(", ".join(map(str, inputs)) or "<none>", "no motion clips given")
+    return files
+
+
+class MotionLibrary:
+    def __init__(self, clips: list[InteractionClip], device: str | torch.device = "cpu", weights: list[float] | None = None):
+        if not clips:
+            raise MotionDataError("<library>", "a motion library needs at least one clip")
+        persons = {clip.num_persons for clip in clips}
+        if len(persons) != 1:
+            raise MotionDataError("<library>", f"clips mix person counts {sorted(persons)}; use clips of one kind")
+        self.device = torch.device(device)
+        self.num_persons = persons.pop()
+        self.names = [clip.name for clip in clips]
+        self.num_clips = len(clips)
+        lengths = np.array([clip.num_frames for clip in clips])
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        self.clip_start = torch.as_tensor(starts, dtype=torch.long, device=self.device)
+        self.clip_frames = torch.as_tensor(lengths, dtype=torch.long, device=self.device)
+        self.clip_fps = torch.as_tensor([clip.fps for clip in clips], dtype=torch.float32, device=self.device)
+        self.clip_duration_s = (self.clip_frames - 1).float() / self.clip_fps
+        # Packed frames: (total_frames, P, ...) per quantity.
+        self.frames: dict[str, torch.Tensor] = {}
+        for key in (*_BLENDED, *_SLERPED, "joint_angles", "foot_contact"):
+            stacked = np.concatenate([np.swapaxes(getattr(clip, key), 0, 1) for clip in clips], axis=0)
+            self.frames[key] = torch.as_tensor(stacked, device=self.device)
+        self.set_weights(weights)
+
+    @classmethod
+    def from_paths(cls, inputs: list[str | os.PathLike], device: str | torch.device = "cpu") -> MotionLibrary:
+        return cls([InteractionClip.load(path) for path in find_clip_files(inputs)], device=device)
+
+    @property
+    def total_frames(self) -> int:
+        return int(self.frames["root_pos_w"].shape[0])
+
+    # ------------------------------------------------------------------------------------------
+    def set_weights(self, weights: list[float] | torch.Tensor | None) -> None:
+        """Per-clip sampling weights (non-negative, not all zero); None means uniform."""
+        if weights is None:
+            weights = torch.ones(self.num_clips, device=self.device)
+        weights = torch.as_tensor(weights, dtype=torch.float32, device=self.device)
+        if weights.shape != (self.num_clips,):
+            raise ValueError(f"weights must have shape ({self.num_clips},), got {tuple(weights.shape)}")
+        if bool((weights < 0).any()) or not bool(weights.sum() > 0):
+            raise ValueError("weights must be non-negative and not all zero")
+        self.weights = weights / weights.sum()
+
+    def sample_clips(self, count: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        return torch.multinomial(self.weights, count, replacement=True, generator=generator)
+
+    def sample_times(self, clip_ids: torch.Tensor, end_margin_s: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Uniform start times in [0, duration - end_margin_s] (clamped at 0)."""
+        span = (self.clip_duration_s[clip_ids] - end_margin_s).clamp_min(0.0)
+        return torch.rand(clip_ids.shape, device=self.device, generator=generator) * span
+
+    # ------------------------------------------------------------------------------------------
+    def query(self, clip_ids: torch.Tensor, times_s: torch.Tensor) -> MotionState:
+        """Interpolated reference states at ``times_s`` (N,) seconds of clips ``clip_ids`` (N,).
+
+        Times are clamped into each clip's duration.
+        """
+        frame_float = (times_s * self.clip_fps[clip_ids]).clamp_min(0.0)
+        last = self.clip_frames[clip_ids] - 1
+        lower = torch.minimum(frame_float.floor().long(), last)
+        upper = torch.minimum(lower + 1, last)
+        blend = (frame_float - lower.float()).clamp(0.0, 1.0)
+        index0 = self.clip_start[clip_ids] + lower
+        index1 = self.clip_start[clip_ids] + upper
+        out = {}
+        for key in _BLENDED:
+            a, b = self.frames[key][index0], self.frames[key][index1]
+            out[key] = torch.lerp(a, b, _expand(blend, a))
+        for key in _SLERPED:
+            a, b = self.frames[key][index0], self.frames[key][index1]
+            out[key] = quat_slerp(a, b, _expand(blend, a[..., 0]))
+        a, b = self.frames["joint_angles"][index0], self.frames["joint_angles"][index1]
+        # Blend along the shorter way round so that angles near +-pi do not sweep the circle.
+        difference = torch.remainder(b - a + torch.pi, 2 * torch.pi) - torch.pi
+        out["joint_angles"] = a + difference * _expand(blend, a)
+        nearest = torch.where(blend[:, None, None] < 0.5, self.frames["foot_contact"][index0], self.frames["foot_contact"][index1])
+        return MotionState(**out, foot_contact=nearest)
+
+
+def _expand(blend: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    return blend.reshape(-1, *([1] * (like.dim() - 1)))
