@@ -213,7 +213,7 @@ def _finish(name: str, description: str, actor: Person, reactor: Person, arms=No
 def approach_handshake() -> InteractionClip:
     frames = int(6.0 * FPS)
     actor = Person(frames, (0.0, 0.0), 0.0)
-    reactor = Person(frames, (3.0, 0.0), math.pi)
+    reactor = Person(frames, (2.8, 0.0), math.pi)
     end_walk = actor.walk(0.3, 2)
     reactor.walk(0.5, 2)
 
@@ -224,7 +224,7 @@ def approach_handshake() -> InteractionClip:
         weight = window(t, end_walk + 0.1, end_walk + 2.6, ramp=0.6)
         for person, side_offset in ((a, -0.05), (r, 0.05)):
             target = middle + np.array([-0.04 if person is a else 0.04, side_offset, 0.0])
-            target[:, 2] = 1.0 + shake
+            target[:, 2] = 1.05 + shake
             reach(person, "R", target, weight, root_a if person is a else root_r)
 
     return _finish("approach_handshake", "both walk up to each other, shake right hands, let go", actor, reactor, arms)
