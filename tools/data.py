@@ -1,0 +1,148 @@
+"""`physreaction data convert | info | builtin`: motion sources into canonical clips."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from reaction.io.files import atomic_write_text
+from reaction.motion.clip import InteractionClip
+from reaction.motion.errors import MotionDataError
+from reaction.motion.retarget import RetargetConfig
+
+Format = Literal["bvh", "amass", "interhuman", "interhuman-raw", "chi3d", "chi3d-joints"]
+
+
+@dataclass
+class ConvertArgs:
+    """Convert motion files into canonical clips, one output file per clip.
+
+    bvh: INPUTS are .bvh/.bvh.xz/.bvh.gz files; files whose names differ only in the subject
+    prefix (60_01 / 61_01) form one pair, the first subject being the actor. Use --single for
+    one person per file. interhuman: INPUTS are data set roots (split picks the ids).
+    amass / interhuman-raw / chi3d / chi3d-joints: INPUTS are files.
+    """
+
+    inputs: Annotated[tuple[Path, ...], tyro.conf.Positional]
+    format: Format = "bvh"
+    output: Path = Path("clips")
+    split: str = "all"
+    """InterHuman split: train, val, test or all"""
+    single: bool = False
+    """BVH: one person per file, no pairing"""
+    skeleton: str | None = None
+    """BVH skeleton family (daz, cmu, smpl, humanoid); detected from joint names by default"""
+    device: str = "cpu"
+    """device for the retargeting IK"""
+    retarget: RetargetConfig = field(default_factory=RetargetConfig)
+
+
+@dataclass
+class InfoArgs:
+    """Describe canonical clip files."""
+
+    files: Annotated[tuple[Path, ...], tyro.conf.Positional]
+
+
+@dataclass
+class BuiltinArgs:
+    """Write the built-in procedural interactions as clip files."""
+
+    output: Path = Path("clips/builtin")
+
+
+def pair_bvh_files(paths: list[Path]) -> list[list[Path]]:
+    """Group files '<subject>_<take>.bvh*' by take; subjects sort so the lowest is the actor."""
+    groups: dict[str, list[Path]] = {}
+    for path in sorted(paths):
+        stem = path.name.split(".")[0]
+        subject, _, take = stem.partition("_")
+        groups.setdefault(take or stem, []).append(path)
+    return [groups[k] for k in sorted(groups)]
+
+
+def run_convert(args: ConvertArgs) -> int:
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from reaction.motion.loaders import amass, bvh_pairs, chi3d, interhuman
+
+    retarget = replace(args.retarget, device=args.device)
+    args.output.mkdir(parents=True, exist_ok=True)
+    jobs: list[tuple[str, object]] = []
+    if args.format == "bvh":
+        files = [p for p in _expand(args.inputs, (".bvh", ".xz", ".gz"))]
+        groups = [[p] for p in files] if args.single else pair_bvh_files(files)
+        jobs = [(g[0].name.split(".")[0], lambda g=g: bvh_pairs.convert_bvh_group(g, family=args.skeleton, retarget=retarget)) for g in groups]
+    elif args.format == "interhuman":
+        for root in args.inputs:
+            for clip_id in interhuman.interhuman_ids(root, args.split):
+                jobs.append((clip_id, lambda root=root, clip_id=clip_id: _with_error_report(*interhuman.load_interhuman_processed(root, clip_id, retarget))))
+    else:
+        loader = {"amass": amass.load_amass, "interhuman-raw": interhuman.load_interhuman_raw, "chi3d": chi3d.load_chi3d_smplx, "chi3d-joints": lambda p: chi3d.load_chi3d_joints(p, retarget=retarget)}[args.format]
+        for path in _expand(args.inputs, (".npz", ".pkl", ".json")):
+            jobs.append((path.stem, lambda path=path: (loader(path), None)))
+    if not jobs:
+        raise MotionDataError(", ".join(map(str, args.inputs)), f"no {args.format} inputs found")
+    report = []
+    failures = 0
+    for name, job in tqdm(jobs, desc=f"converting {args.format}", unit="clip"):
+        try:
+            clip, quality = job()
+        except MotionDataError as error:
+            failures += 1
+            report.append({"name": name, "error": str(error)})
+            tqdm.write(f"skipped: {error}")
+            continue
+        out = clip.save(args.output / f"{clip.name}.npz")
+        entry = {"name": clip.name, "file": str(out), "frames": clip.num_frames, "persons": clip.num_persons}
+        if quality is not None:
+            entry.update(quality.summary() if hasattr(quality, "summary") else quality)
+            tqdm.write(f"{clip.name}: mean {entry['mean_error_mm']:.1f} mm, max {entry['max_error_mm']:.1f} mm")
+        report.append(entry)
+    converted = [r for r in report if "error" not in r]
+    summary = {"format": args.format, "converted": len(converted), "failed": failures, "clips": report}
+    errors = [r["mean_error_mm"] for r in converted if "mean_error_mm" in r]
+    if errors:
+        summary["mean_error_mm"] = sum(errors) / len(errors)
+        summary["worst_error_mm"] = max(r["max_error_mm"] for r in converted if "max_error_mm" in r)
+    atomic_write_text(args.output / "conversion_report.json", json.dumps(summary, indent=2) + "\n")
+    print(f"converted {len(converted)} clips into {args.output} ({failures} failed); report: {args.output / 'conversion_report.json'}")
+    return 1 if failures and not converted else 0
+
+
+def _with_error_report(clip, joint_error_m):
+    error_mm = joint_error_m * 1000.0
+    return clip, {"mean_error_mm": float(error_mm.mean()), "max_error_mm": float(error_mm.max())}
+
+
+def _expand(inputs, suffixes) -> list[Path]:
+    files = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            files.extend(sorted(p for p in path.iterdir() if p.is_file() and p.suffix in suffixes))
+        elif path.exists():
+            files.append(path)
+        else:
+            raise MotionDataError(path, "no such file or folder")
+    return files
+
+
+def run_info(args: InfoArgs) -> int:
+    for path in args.files:
+        print(json.dumps({"file": str(path), **InteractionClip.load(path).describe()}, indent=2))
+    return 0
+
+
+def run_builtin(args: BuiltinArgs) -> int:
+    from reaction.motion.procedural import builtin_clips
+
+    for clip in builtin_clips():
+        print(f"wrote {clip.save(args.output / f'{clip.name}.npz')} ({clip.num_frames} frames)")
+    return 0
