@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 import warp as wp
@@ -138,3 +139,22 @@ def test_partners_arm_in_arm_touch_but_worlds_never_collide():
     # Newton's third law across partners: the forces of one world sum to zero.
     total = sim.partner_force_w.sum(dim=(1, 2))
     assert total.abs().max() < 1e-3 * max(1.0, float(sim.partner_force_w.abs().max()))
+
+
+def test_recorded_rollout_is_a_clip_with_the_simulated_body_poses(sim):
+    from reaction.sim.recorder import RolloutRecorder
+
+    _reset_all(sim)
+    recorder = RolloutRecorder(sim, max_steps=6)
+    poses = []
+    target = sim.pd_target.clone()
+    target[..., sk.dof_slice("R_Elbow").start + 2] = -0.8
+    for _ in range(6):
+        sim.step(target)
+        recorder.record()
+        poses.append(sim.body_pose_w.clone())
+    clips = recorder.clips("test")
+    assert len(clips) == sim.num_worlds and clips[0].num_frames == 6 and clips[0].fps == 30.0
+    simulated = torch.stack(poses, dim=2)  # (W, H, T, 24, 7)
+    for world, clip in enumerate(clips):
+        assert np.allclose(clip.body_pos_w, simulated[world, ..., :3].numpy(), atol=1e-5)

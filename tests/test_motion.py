@@ -1,0 +1,251 @@
+"""Motion data: canonical clips, loaders, retargeting, the motion library, built-in interactions."""
+
+from __future__ import annotations
+
+import gzip
+import lzma
+
+import numpy as np
+import pytest
+import torch
+from motion_fixtures import amass_npz, chi3d_smplx_json, humanoid_bvh, interhuman_root, smooth_motion
+
+from reaction.humanoid import NUM_DOFS, HumanoidKinematics
+from reaction.humanoid import skeleton as sk
+from reaction.math import quat_apply
+from reaction.motion import InteractionClip, MotionDataError
+from reaction.motion.bvh import load_bvh, parse_bvh
+from reaction.motion.library import MotionLibrary
+from reaction.motion.loaders.amass import load_amass
+from reaction.motion.loaders.bvh_pairs import convert_bvh_group
+from reaction.motion.loaders.chi3d import load_chi3d_smplx
+from reaction.motion.loaders.interhuman import interhuman_ids, load_interhuman_processed, load_interhuman_raw
+from reaction.motion.procedural import builtin_clips
+from reaction.motion.retarget import RetargetConfig, retarget_positions
+
+
+def test_round_trip_angles_fk_retarget_fk_under_one_millimetre():
+    root_pos, root_quat, angles = smooth_motion(persons=2, frames=24)
+    fk = HumanoidKinematics()
+    positions, _ = fk.forward(root_pos, root_quat, angles)
+    result = retarget_positions(positions, list(range(24)), [1.0] * 24, RetargetConfig())
+    again, _ = fk.forward(result.root_pos_w, result.root_quat_w, result.joint_angles)
+    assert (again - positions).norm(dim=-1).mean() < 1e-3
+
+
+def test_clip_save_load_round_trip_and_derived_quantities(tmp_path):
+    root_pos, root_quat, angles = smooth_motion(persons=2, frames=20)
+    clip = InteractionClip.from_joint_angles(root_pos, root_quat, angles, name="pair", metadata={"roles": ["actor", "reactor"]})
+    loaded = InteractionClip.load(clip.save(tmp_path / "pair.npz"))
+    assert loaded.name == "pair" and loaded.num_persons == 2 and loaded.num_frames == 20
+    assert np.array_equal(loaded.body_pos_w, clip.body_pos_w)
+    assert loaded.metadata["roles"] == ["actor", "reactor"]
+    # Velocities are finite differences of positions at 30 fps.
+    expected = (clip.body_pos_w[:, 6] - clip.body_pos_w[:, 4]) * 30.0 / 2
+    assert np.allclose(clip.body_lin_vel_w[:, 5], expected, atol=1e-4)
+    assert clip.body_pos_w.shape == (2, 20, 24, 3) and clip.foot_contact.shape == (2, 20, 4)
+
+
+def test_clip_file_errors_name_the_file(tmp_path):
+    root_pos, root_quat, angles = smooth_motion(persons=1, frames=5)
+    with pytest.raises(MotionDataError, match="joint angles must have shape"):
+        InteractionClip.from_joint_angles(root_pos, root_quat, angles[..., :60])
+    bad = angles.clone()
+    bad[0, 3, 7] = float("nan")
+    with pytest.raises(MotionDataError, match="frame 3"):
+        InteractionClip.from_joint_angles(root_pos, root_quat, bad)
+    path = InteractionClip.from_joint_angles(root_pos, root_quat, angles).save(tmp_path / "c.npz")
+    data = dict(np.load(path))
+    data.pop("body_quat_w")
+    np.savez(tmp_path / "missing.npz", **data)
+    with pytest.raises(MotionDataError, match=r"missing\.npz: missing arrays: body_quat_w"):
+        InteractionClip.load(tmp_path / "missing.npz")
+    (tmp_path / "trunc.npz").write_bytes(path.read_bytes()[:200])
+    with pytest.raises(MotionDataError, match="trunc.npz"):
+        InteractionClip.load(tmp_path / "trunc.npz")
+
+
+# ------------------------------------------------------------------------------------------------
+# BVH
+def test_bvh_reads_plain_xz_and_gz_alike(tmp_path):
+    plain = humanoid_bvh(tmp_path / "p.bvh")
+    text = plain.read_bytes()
+    (tmp_path / "p.bvh.xz").write_bytes(lzma.compress(text))
+    (tmp_path / "p.bvh.gz").write_bytes(gzip.compress(text))
+    motions = [load_bvh(tmp_path / name) for name in ("p.bvh", "p.bvh.xz", "p.bvh.gz")]
+    assert all(np.array_equal(m.frames, motions[0].frames) for m in motions)
+    assert motions[0].num_frames == 12 and motions[0].fps == pytest.approx(120.0, rel=1e-4)
+    assert len(motions[0].joint_names) == 24 + 5  # End Sites of the 5 leaves: feet, head, hands
+
+
+def test_bvh_on_the_humanoid_skeleton_retargets_closely(tmp_path):
+    path = humanoid_bvh(tmp_path / "h.bvh", frames=16)
+    clip, report = convert_bvh_group([path], retarget=RetargetConfig(adam_iterations=100, lbfgs_iterations=150))
+    assert clip.num_persons == 1 and clip.fps == 30.0
+    # Same proportions, so the only error is the solver's.
+    assert report.mean_error_mm < 5.0, report.summary()
+    assert report.scale == pytest.approx(1.0, rel=0.02)
+
+
+def test_bvh_bad_inputs_stop_with_the_projects_error(tmp_path):
+    text = humanoid_bvh(tmp_path / "good.bvh").read_text()
+    lines = text.splitlines()
+    with_nan = "\n".join(lines[:-3] + [" ".join(["nan"] * 75)] + lines[-2:])
+    cases = {
+        "truncated": (text[: int(len(text) * 0.9)], "truncated"),
+        "nan": (with_nan, "frame 9 contains NaN"),
+        "channels": (text.replace("Zrotation Xrotation Yrotation", "Zrotation Xrotation Wrotation", 1), "unknown channel"),
+        "header": ("HIERARCHY\nROOT hip\n{\nOFFSET 0 0\n", "number|ends early"),
+    }
+    for name, (content, message) in cases.items():
+        path = tmp_path / f"{name}.bvh"
+        path.write_text(content)
+        with pytest.raises(MotionDataError, match=message) as info:
+            load_bvh(path)
+        assert str(path) in str(info.value)
+    (tmp_path / "broken.bvh.xz").write_bytes(b"\xfd7zXZ\x00garbage")
+    with pytest.raises(MotionDataError, match="decompress"):
+        load_bvh(tmp_path / "broken.bvh.xz")
+
+
+def test_unknown_joint_set_and_partner_mismatch_are_reported(tmp_path):
+    names = ["root", "a", "b"]
+    from motion_fixtures import write_bvh
+
+    odd = write_bvh(tmp_path / "odd.bvh", names, [-1, 0, 1], np.eye(3), np.zeros((4, 12)))
+    with pytest.raises(MotionDataError, match="unknown joint set"):
+        convert_bvh_group([odd])
+    first = humanoid_bvh(tmp_path / "60_01.bvh", frames=12)
+    second = humanoid_bvh(tmp_path / "61_01.bvh", frames=10)
+    with pytest.raises(MotionDataError, match="different lengths"):
+        convert_bvh_group([first, second])
+
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_bvh_parser_fuzz_only_raises_motion_data_error(data, tmp_path_factory):
+    base = _FUZZ_BASE.get("text")
+    if base is None:
+        base = humanoid_bvh(tmp_path_factory.mktemp("fuzz") / "b.bvh", frames=3).read_text()
+        _FUZZ_BASE["text"] = base
+    tokens = base.split()
+    mode = data.draw(st.sampled_from(["random", "delete", "replace", "insert", "truncate"]))
+    if mode == "random":
+        text = data.draw(st.text(max_size=400))
+    else:
+        index = data.draw(st.integers(0, len(tokens) - 1))
+        junk = data.draw(st.sampled_from(["{", "}", "JOINT", "End", "nan", "-1", "1e309", "CHANNELS", "MOTION", "Frames:", "x", "99999999"]))
+        mutated = list(tokens)
+        if mode == "delete":
+            del mutated[index]
+        elif mode == "replace":
+            mutated[index] = junk
+        elif mode == "insert":
+            mutated.insert(index, junk)
+        else:
+            mutated = mutated[:index]
+        text = " ".join(mutated)
+    try:
+        motion = parse_bvh(text, source="fuzz.bvh")
+    except MotionDataError:
+        return
+    motion.joint_positions()  # whatever parses must also evaluate
+
+
+_FUZZ_BASE: dict = {}
+
+
+# ------------------------------------------------------------------------------------------------
+# SMPL-parameter and joint-position sources
+def test_interhuman_processed_pairs_load_with_split_and_ignore_list(tmp_path):
+    root = interhuman_root(tmp_path / "interhuman", clip_ids=("1", "2"), frames=16)
+    assert interhuman_ids(root, "train") == ["1"]  # "2" is in ignore_list.txt
+    clip, error = load_interhuman_processed(root, "1", RetargetConfig(adam_iterations=100, lbfgs_iterations=150))
+    assert clip.num_persons == 2 and clip.num_frames == 16 and error.shape == (2, 16, 22)
+    assert clip.metadata["roles"] == ["actor", "reactor"] and clip.metadata["text"] == ["one greets the other"]
+    assert float(error.mean()) < 0.005
+    (root / "motions_processed" / "person2" / "1.npy").write_bytes(b"\x93NUMPY")
+    with pytest.raises(MotionDataError, match="person2"):
+        load_interhuman_processed(root, "1")
+    np.save(root / "motions_processed" / "person2" / "2.npy", np.zeros((10, 491)))
+    with pytest.raises(MotionDataError, match=r"expected shape \(frames, 492\)"):
+        load_interhuman_processed(root, "2")
+
+
+def test_interhuman_raw_pickle_gives_standing_pair(tmp_path):
+    root = interhuman_root(tmp_path / "ih", clip_ids=("7",), frames=12)
+    clip = load_interhuman_raw(root / "motions" / "7.pkl")
+    assert clip.num_persons == 2 and clip.num_frames == 12
+    assert np.allclose(clip.joint_angles, 0.0, atol=1e-6)
+
+
+def test_amass_npz_maps_rotations_and_resamples_to_30fps(tmp_path):
+    clip = load_amass(amass_npz(tmp_path / "walk_poses.npz", frames=61, fps=60.0))
+    assert clip.num_persons == 1 and clip.num_frames == 31 and clip.fps == 30.0
+    knee = sk.dof_slice("L_Knee")
+    assert np.allclose(clip.joint_angles[0, :, knee], [0.0, 0.5, 0.0], atol=1e-5)  # knee flexion, our y hinge
+    up = quat_apply(torch.from_numpy(clip.root_quat_w[0]), torch.tensor([0.0, 0.0, 1.0]).expand(31, 3))
+    assert torch.allclose(up, torch.tensor([0.0, 0.0, 1.0]).expand(31, 3), atol=1e-5)  # stands upright
+    assert clip.body_pos_w[..., 2].min() > -0.01  # on the ground, not under it
+    data = dict(np.load(tmp_path / "walk_poses.npz"))
+    data.pop("mocap_framerate")
+    np.savez(tmp_path / "nofps.npz", **data)
+    with pytest.raises(MotionDataError, match="mocap_framerate"):
+        load_amass(tmp_path / "nofps.npz")
+
+
+def test_chi3d_smplx_json_orders_actor_first(tmp_path):
+    path = chi3d_smplx_json(tmp_path / "chi3d" / "train" / "s02" / "smplx" / "Hug 1.json", frames=50)
+    clip = load_chi3d_smplx(path)
+    assert clip.num_persons == 2 and clip.num_frames == 30  # 50 fps for 0.98 s -> 30 fps
+    # Person 1 of the file (translated by +1 m in x) is the actor.
+    assert clip.root_pos_w[0, 0, 0] - clip.root_pos_w[1, 0, 0] == pytest.approx(1.0, abs=1e-5)
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"transl": [[0, 0, 0]]}')
+    with pytest.raises(MotionDataError, match="leading person axis"):
+        load_chi3d_smplx(broken)
+
+
+# ------------------------------------------------------------------------------------------------
+def test_motion_library_interpolates_and_samples_by_weight():
+    clips = builtin_clips(["high_five", "wave_and_wave_back"])
+    library = MotionLibrary(clips)
+    ids = torch.tensor([0, 1, 1])
+    times = torch.tensor([10 / 30, 20 / 30, 20.5 / 30])
+    state = library.query(ids, times)
+    assert torch.allclose(state.body_pos_w[0], torch.from_numpy(clips[0].body_pos_w[:, 10]))
+    midpoint = 0.5 * (clips[1].root_pos_w[:, 20] + clips[1].root_pos_w[:, 21])
+    assert torch.allclose(state.root_pos_w[2], torch.from_numpy(midpoint), atol=1e-6)
+    assert state.joint_angles.shape == (3, 2, NUM_DOFS) and state.body_quat_w.shape == (3, 2, 24, 4)
+    # Past the end a query holds the last frame.
+    late = library.query(torch.tensor([0]), torch.tensor([100.0]))
+    assert torch.allclose(late.root_pos_w[0], torch.from_numpy(clips[0].root_pos_w[:, -1]))
+    library.set_weights([0.0, 1.0])
+    assert (library.sample_clips(64, torch.Generator().manual_seed(0)) == 1).all()
+    with pytest.raises(MotionDataError, match="at least one clip"):
+        MotionLibrary([])
+    with pytest.raises(MotionDataError, match="no such file"):
+        MotionLibrary.from_paths(["/nonexistent/folder"])
+
+
+def test_builtin_interactions_are_kinematically_plausible():
+    feet = [sk.body_index(n) for n in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")]
+    for clip in builtin_clips():
+        assert clip.num_persons == 2 and clip.duration_s > 3.0
+        speed = np.linalg.norm(clip.body_lin_vel_w, axis=-1)
+        assert speed.max() < 6.0, clip.name  # no teleporting
+        assert np.linalg.norm(clip.body_lin_vel_w[:, :, 0], axis=-1).max() < 2.5, clip.name
+        # Feet on the ground: the lowest foot corner touches z = 0 (toe origin sits 1.4 cm above the sole).
+        assert abs(clip.body_pos_w[:, :, feet, 2].min() - 0.016) < 0.01, clip.name
+        # Planted feet do not slide: total horizontal travel of contact feet per second of contact.
+        moving = np.linalg.norm(np.diff(clip.body_pos_w[:, :, feet, :2], axis=1), axis=-1)
+        planted = clip.foot_contact[:, 1:] & clip.foot_contact[:, :-1]
+        assert moving[planted].max() < 0.03, clip.name
+        # Partners never overlap.
+        distance = np.linalg.norm(clip.root_pos_w[0, :, :2] - clip.root_pos_w[1, :, :2], axis=-1)
+        assert distance.min() > 0.5, clip.name
