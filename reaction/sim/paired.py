@@ -333,40 +333,59 @@ class PairedSimulation:
         worlds are set to the given joint angles.
         """
         world_ids = self._check_world_ids(world_ids)
-        n = world_ids.shape[0]
-        H = HUMANOIDS_PER_WORLD
-        self._check_tensor("root_pos_w", root_pos_w, (n, H, 3))
-        self._check_tensor("root_quat_w", root_quat_w, (n, H, 4))
-        self._check_tensor("joint_angles", joint_angles, (n, H, sk.NUM_DOFS))
-        zeros3 = torch.zeros(n, H, 3, device=self.torch_device)
-        root_lin_vel_w = zeros3 if root_lin_vel_w is None else root_lin_vel_w
-        root_ang_vel_w = zeros3 if root_ang_vel_w is None else root_ang_vel_w
-        if joint_velocities is None:
-            joint_velocities = torch.zeros(n, H, sk.NUM_DOFS, device=self.torch_device)
-        self._check_tensor("root_lin_vel_w", root_lin_vel_w, (n, H, 3))
-        self._check_tensor("root_ang_vel_w", root_ang_vel_w, (n, H, 3))
-        self._check_tensor("joint_velocities", joint_velocities, (n, H, sk.NUM_DOFS))
+        n, H = world_ids.shape[0], HUMANOIDS_PER_WORLD
+        given = {"root_pos_w": root_pos_w, "root_quat_w": root_quat_w, "joint_angles": joint_angles,
+                 "root_lin_vel_w": root_lin_vel_w, "root_ang_vel_w": root_ang_vel_w, "joint_velocities": joint_velocities}  # fmt: skip
+        full = {}
+        for name, value in given.items():
+            width = {"root_quat_w": 4, "joint_angles": sk.NUM_DOFS, "joint_velocities": sk.NUM_DOFS}.get(name, 3)
+            if value is None:
+                value = torch.zeros(n, H, width, device=self.torch_device)
+            self._check_tensor(name, value, (n, H, width))
+            full[name] = torch.zeros(self.num_worlds, H, width, device=self.torch_device)
+            full[name][world_ids] = value
+        full["root_quat_w"][..., 3] += 1.0  # identity where no world is reset (masked out anyway)
+        mask = torch.zeros(self.num_worlds, dtype=torch.bool, device=self.torch_device)
+        mask[world_ids] = True
+        self.reset_masked(mask, **full)
 
+    def reset_masked(
+        self,
+        world_mask: torch.Tensor,
+        root_pos_w: torch.Tensor,
+        root_quat_w: torch.Tensor,
+        joint_angles: torch.Tensor,
+        root_lin_vel_w: torch.Tensor,
+        root_ang_vel_w: torch.Tensor,
+        joint_velocities: torch.Tensor,
+    ) -> None:
+        """Reset the worlds where ``world_mask`` (W,) is true from full-batch (W, 2, ...) tensors.
+
+        Entirely on the device (no host sync): the training loop's path. Shapes as reset_worlds.
+        """
+        mask = world_mask.reshape(self.num_worlds, 1, 1)
         root_quat_w = root_quat_w / root_quat_w.norm(dim=-1, keepdim=True)
         # Newton's free-joint velocity is referenced at the pelvis COM.
-        pelvis_com_w = quat_apply(root_quat_w, self.body_com_b[world_ids, :, 0])
+        pelvis_com_w = quat_apply(root_quat_w, self.body_com_b[:, :, 0])
         root_com_vel_w = root_lin_vel_w + torch.cross(root_ang_vel_w, pelvis_com_w, dim=-1)
-        self.joint_q[world_ids] = torch.cat([root_pos_w, root_quat_w, joint_angles], dim=-1)
-        self.joint_qd[world_ids] = torch.cat([root_com_vel_w, root_ang_vel_w, joint_velocities], dim=-1)
-        self.pd_target[world_ids] = joint_angles
+        new_q = torch.cat([root_pos_w, root_quat_w, joint_angles], dim=-1)
+        new_qd = torch.cat([root_com_vel_w, root_ang_vel_w, joint_velocities], dim=-1)
+        self.joint_q.copy_(torch.where(mask, new_q, self.joint_q))
+        self.joint_qd.copy_(torch.where(mask, new_qd, self.joint_qd))
+        self.pd_target.copy_(torch.where(mask, joint_angles, self.pd_target))
 
-        world_mask = wp.to_torch(self._world_mask)
-        world_mask.zero_()
-        world_mask[world_ids] = True
-        humanoid_mask = wp.to_torch(self._humanoid_mask).view(self.num_worlds, H)
-        humanoid_mask.copy_(world_mask[: self.num_worlds, None].expand(-1, H))
+        warp_world_mask = wp.to_torch(self._world_mask)
+        warp_world_mask[: self.num_worlds] = world_mask
+        warp_world_mask[self.num_worlds] = False
+        wp.to_torch(self._humanoid_mask).view(self.num_worlds, HUMANOIDS_PER_WORLD).copy_(world_mask[:, None].expand(-1, HUMANOIDS_PER_WORLD))
         with self._warp_scope(), wp.ScopedDevice(self.device):
             # Clear MuJoCo's warm start and applied forces of these worlds so the reset is exact.
             self.solver.reset(self.state_0, world_mask=self._world_mask, flags=self._newton.StateFlags.NONE)
             self._newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._humanoid_mask)
-        self.partner_force_w[world_ids] = 0.0
-        self.ground_force_w[world_ids] = 0.0
-        self.partner_contacts_per_world[world_ids] = 0
+        keep = ~world_mask.reshape(self.num_worlds, 1, 1, 1)
+        self.partner_force_w.mul_(keep)
+        self.ground_force_w.mul_(keep)
+        self.partner_contacts_per_world.mul_(~world_mask)
 
     # ----------------------------------------------------------------------------------------
     # Input checks: shapes are free; NaN checks sync with the host, so they can be switched off.

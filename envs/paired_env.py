@@ -1,0 +1,201 @@
+"""The batched paired-humanoid environment: simulation + reference motion + term managers.
+
+One world holds both partners of one clip, started at the same clip time. A task supplies the
+terms (observation groups, weighted rewards, terminations) as functions of this environment;
+the environment owns stepping, reference bookkeeping, reference-state initialisation (RSI),
+hard-motion sampling and NaN recovery. Everything is batched over worlds (W) and humanoids
+(H = 2); the step path has no host synchronisation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+
+from reaction.humanoid import skeleton as sk
+from reaction.motion.library import MotionLibrary, MotionState
+from reaction.sim import HUMANOIDS_PER_WORLD, PairedSimulation, SimConfig
+
+Term = Callable[["PairedMotionEnv"], torch.Tensor]
+
+
+@dataclass
+class RewardTerm:
+    name: str
+    function: Term  # -> (W, H)
+    weight: float
+
+
+@dataclass
+class TerminationTerm:
+    name: str
+    function: Term  # -> (W, H) bool; any humanoid ends its world's episode
+    time_out: bool = False  # True: a time limit, the value is bootstrapped
+
+
+@dataclass
+class EnvConfig:
+    sim: SimConfig = field(default_factory=SimConfig)
+    observations: dict[str, list[Term]] = field(default_factory=dict)  # group -> (W, H, n) terms
+    rewards: list[RewardTerm] = field(default_factory=list)
+    terminations: list[TerminationTerm] = field(default_factory=list)
+    action_scale: float = float(torch.pi)  # PD target = offset + action_scale * clip(action, -1, 1)
+    residual_actions: bool = False  # offset = the reference's next joint angles (else 0: absolute targets)
+    max_episode_s: float = 10.0
+    random_start: bool = True  # RSI at a random clip time; False: every episode starts at t = 0
+    hard_motion_sampling: bool = True
+    hard_motion_floor: float = 0.05  # weight floor so that easy clips keep being seen
+    seed: int = 0
+
+
+class PairedMotionEnv:
+    def __init__(self, config: EnvConfig, library: MotionLibrary):
+        if library.num_persons != HUMANOIDS_PER_WORLD:
+            raise ValueError(f"the paired environment needs two-person clips, the library holds {library.num_persons}-person clips")
+        self.config = config
+        self.sim = PairedSimulation(config.sim)
+        self.device = self.sim.torch_device
+        if library.device != self.device:
+            raise ValueError(f"the motion library is on {library.device}, the simulation on {self.device}")
+        self.library = library
+        self.num_worlds = self.sim.num_worlds
+        self.dt = config.sim.control_dt
+        self.max_episode_steps = int(round(config.max_episode_s / self.dt))
+        self.generator = torch.Generator(device=self.device).manual_seed(config.seed)
+        W = self.num_worlds
+        self.clip_ids = torch.zeros(W, dtype=torch.long, device=self.device)
+        self.clip_time = torch.zeros(W, device=self.device)  # reference time of the current state (s)
+        self.episode_steps = torch.zeros(W, dtype=torch.long, device=self.device)
+        self.actions = torch.zeros(W, HUMANOIDS_PER_WORLD, sk.NUM_DOFS, device=self.device)
+        self.clip_failures = torch.zeros(library.num_clips, device=self.device)
+        self.clip_episodes = torch.zeros(library.num_clips, device=self.device)
+        self.nan_resets = torch.zeros((), dtype=torch.long, device=self.device)
+        self._reference: dict[int, MotionState] = {}
+        self.reset_all()
+
+    # ------------------------------------------------------------------------------------------
+    # State accessors the terms use: simulated (W, H, 24, ...) and reference at step offsets.
+    @property
+    def body_pos_w(self) -> torch.Tensor:
+        return self.sim.body_pos_w
+
+    @property
+    def body_quat_w(self) -> torch.Tensor:
+        return self.sim.body_quat_w
+
+    @property
+    def body_lin_vel_w(self) -> torch.Tensor:
+        return self.sim.body_lin_vel_w
+
+    @property
+    def body_ang_vel_w(self) -> torch.Tensor:
+        return self.sim.body_ang_vel_w
+
+    def reference(self, offset_steps: int = 0) -> MotionState:
+        """Reference of both partners at clip_time + offset_steps control steps (cached per step)."""
+        if offset_steps not in self._reference:
+            self._reference[offset_steps] = self.library.query(self.clip_ids, self.clip_time + offset_steps * self.dt)
+        return self._reference[offset_steps]
+
+    # ------------------------------------------------------------------------------------------
+    def reset_all(self) -> dict[str, torch.Tensor]:
+        self.reset(torch.ones(self.num_worlds, dtype=torch.bool, device=self.device))
+        return self.observations()
+
+    def reset(self, world_mask: torch.Tensor) -> None:
+        """Reference-state initialisation of the worlds in ``world_mask`` (W,) bool, on device."""
+        new_clips = self.library.sample_clips(self.num_worlds, self.generator)
+        if self.config.random_start:
+            new_times = self.library.sample_times(new_clips, end_margin_s=2 * self.dt, generator=self.generator)
+        else:
+            new_times = torch.zeros(self.num_worlds, device=self.device)
+        self.clip_ids = torch.where(world_mask, new_clips, self.clip_ids)
+        self.clip_time = torch.where(world_mask, new_times, self.clip_time)
+        self.episode_steps = torch.where(world_mask, torch.zeros_like(self.episode_steps), self.episode_steps)
+        self.clip_episodes.index_add_(0, self.clip_ids, world_mask.float())
+        self._reference.clear()
+        ref = self.reference(0)
+        self.sim.reset_masked(
+            world_mask,
+            root_pos_w=ref.root_pos_w,
+            root_quat_w=ref.root_quat_w,
+            joint_angles=ref.joint_angles,
+            root_lin_vel_w=ref.body_lin_vel_w[:, :, 0],
+            root_ang_vel_w=ref.body_ang_vel_w[:, :, 0],
+            joint_velocities=ref.joint_velocities,
+        )
+        self.actions = torch.where(world_mask[:, None, None], torch.zeros_like(self.actions), self.actions)
+
+    def start_clips(self, clip_ids: torch.Tensor, times_s: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Evaluation: put world w at clip ``clip_ids[w]``, time ``times_s[w]`` (default 0)."""
+        self.clip_ids = clip_ids.to(self.device, torch.long)
+        self.clip_time = torch.zeros(self.num_worlds, device=self.device) if times_s is None else times_s.to(self.device)
+        self.episode_steps.zero_()
+        self._reference.clear()
+        ref = self.reference(0)
+        everything = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device)
+        self.sim.reset_masked(everything, ref.root_pos_w, ref.root_quat_w, ref.joint_angles, ref.body_lin_vel_w[:, :, 0], ref.body_ang_vel_w[:, :, 0], ref.joint_velocities)
+        return self.observations()
+
+    # ------------------------------------------------------------------------------------------
+    def step(self, actions: torch.Tensor, auto_reset: bool = True):
+        """Advance one control step with (W, H, 69) actions in [-1, 1].
+
+        Returns observations (dict of (W, H, n)), reward (W, H), reset (W,) worlds that ended,
+        time_out (W, H) per humanoid (bootstrapped ends), and a log dict of 0-d tensors.
+        """
+        self.actions = actions.clamp(-1.0, 1.0)
+        targets = self.config.action_scale * self.actions
+        if self.config.residual_actions:
+            targets = targets + self.reference(1).joint_angles
+        self.sim.step(targets)
+        self.clip_time = self.clip_time + self.dt
+        self.episode_steps += 1
+        self._reference.clear()
+
+        log: dict[str, torch.Tensor] = {}
+        reward = torch.zeros(self.num_worlds, HUMANOIDS_PER_WORLD, device=self.device)
+        for term in self.config.rewards:
+            value = term.function(self)
+            reward = reward + term.weight * value
+            log[f"Reward/{term.name}"] = value.mean()
+
+        failed = torch.zeros(self.num_worlds, HUMANOIDS_PER_WORLD, dtype=torch.bool, device=self.device)
+        timed_out = torch.zeros_like(failed)
+        for term in self.config.terminations:
+            fired = term.function(self)
+            log[f"Termination/{term.name}"] = fired.float().mean()
+            if term.time_out:
+                timed_out |= fired
+            else:
+                failed |= fired
+        clip_over = self.clip_time >= self.library.clip_duration_s[self.clip_ids] - 0.5 * self.dt
+        long_enough = self.episode_steps >= self.max_episode_steps
+        timed_out |= (clip_over | long_enough)[:, None]
+        # A NaN in one world's physics resets that world only, and is counted.
+        broken = ~torch.isfinite(self.sim.body_pose_w).reshape(self.num_worlds, -1).all(-1)
+        self.nan_resets += broken.sum()
+        log["Episode/nan_resets_total"] = self.nan_resets.float()
+        reward = torch.where(broken[:, None], torch.zeros_like(reward), torch.nan_to_num(reward))
+        failed |= broken[:, None]
+
+        world_done = failed.any(-1) | timed_out.any(-1)
+        # The partner of a failed humanoid did not fail: its episode is cut short, so bootstrap it.
+        time_out = world_done[:, None] & ~failed
+        if self.config.hard_motion_sampling:
+            self.clip_failures.index_add_(0, self.clip_ids, failed.any(-1).float())
+            self._update_sampling_weights()
+        if auto_reset:
+            self.reset(world_done)
+        return self.observations(), reward, world_done, time_out, log
+
+    def _update_sampling_weights(self) -> None:
+        """PHC-style hard-motion mining: sample clips in proportion to their failure rate."""
+        failure_rate = self.clip_failures / self.clip_episodes.clamp_min(1.0)
+        weights = failure_rate + self.config.hard_motion_floor
+        self.library.weights = weights / weights.sum()
+
+    def observations(self) -> dict[str, torch.Tensor]:
+        return {group: torch.cat([term(self) for term in terms], dim=-1) for group, terms in self.config.observations.items()}

@@ -1,0 +1,1 @@
+"""Metrics: tracking errors (PHC definitions), motion features, ground and interpenetration."""

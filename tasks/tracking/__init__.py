@@ -1,0 +1,1 @@
+"""The PHC-style motion tracking task: config factory and its terms."""

@@ -1,0 +1,148 @@
+"""Tracking task: a config factory for the paired environment and its PPO settings.
+
+Deviations from the project's tracker spec, and why:
+- Observations are normalised by rsl-rl's running mean/std but not clipped to +-5 (rsl-rl's
+  normaliser has no clip); the terms are bounded in practice (positions in metres, unit 6D).
+- The critic sees the policy observation (no privileged extras yet).
+- Early termination uses 0.5 m (the spec's looser variant): with short training budgets the
+  0.25 m threshold ends almost every early episode before the policy can learn to balance.
+- Action std is learned, starting at 0.15 (the spec's fixed exp(-2.9) = 0.055 needs far longer
+  training to explore).
+- Actions are residual by default: PD target = reference angles at t+1 + 0.5 rad * a. With the
+  spec's absolute targets (pi * a; ``residual_actions=False``) an untrained policy drives every
+  joint to the T-pose and ends each episode within a few steps; the residual form starts from
+  plain reference PD and learns balance corrections, which fits our short GPU budgets. The
+  applied PD targets (what demonstrations record) are absolute joint angles either way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from envs.paired_env import EnvConfig, PairedMotionEnv, RewardTerm, TerminationTerm
+from reaction.sim import SimConfig
+from tasks.tracking import terms
+
+
+@dataclass(frozen=True)
+class TrackingRewardConfig:
+    """Weights and sharpness k of exp(-k * mean squared error) per term (spec: PHC values)."""
+
+    position_weight: float = 0.5
+    position_k: float = 100.0
+    rotation_weight: float = 0.3
+    rotation_k: float = 10.0
+    linear_velocity_weight: float = 0.1
+    linear_velocity_k: float = 0.1
+    angular_velocity_weight: float = 0.1
+    angular_velocity_k: float = 0.1
+    power_weight: float = -0.0005
+
+
+@dataclass(frozen=True)
+class TrackingTaskConfig:
+    num_worlds: int = 2
+    device: str = "cpu"
+    rewards: TrackingRewardConfig = field(default_factory=TrackingRewardConfig)
+    termination_distance_m: float = 0.5
+    max_episode_s: float = 10.0
+    random_start: bool = True
+    hard_motion_sampling: bool = True
+    residual_actions: bool = True
+    action_scale: float = 0.5
+    seed: int = 0
+
+
+def _sim_state(env: PairedMotionEnv):
+    return env.body_pos_w, env.body_quat_w, env.body_lin_vel_w, env.body_ang_vel_w
+
+
+def policy_observation(env: PairedMotionEnv) -> torch.Tensor:
+    """(W, H, 934): self part (358) and goal part against the next reference frame (576)."""
+    ref = env.reference(1)
+    state = _sim_state(env)
+    goal = terms.goal_observation(*state, ref.body_pos_w, ref.body_quat_w, ref.body_lin_vel_w, ref.body_ang_vel_w)
+    return torch.cat([terms.self_observation(*state), goal], dim=-1)
+
+
+def make_tracking_env_config(task: TrackingTaskConfig = TrackingTaskConfig()) -> EnvConfig:
+    r = task.rewards
+
+    def reference_now(env: PairedMotionEnv):
+        return env.reference(0)
+
+    rewards = [
+        RewardTerm("body_position", lambda env: terms.body_position_reward(env.body_pos_w, reference_now(env).body_pos_w, r.position_k), r.position_weight),
+        RewardTerm("body_rotation", lambda env: terms.body_rotation_reward(env.body_quat_w, reference_now(env).body_quat_w, r.rotation_k), r.rotation_weight),
+        RewardTerm("linear_velocity", lambda env: terms.velocity_reward(env.body_lin_vel_w, reference_now(env).body_lin_vel_w, r.linear_velocity_k), r.linear_velocity_weight),
+        RewardTerm("angular_velocity", lambda env: terms.velocity_reward(env.body_ang_vel_w, reference_now(env).body_ang_vel_w, r.angular_velocity_k), r.angular_velocity_weight),
+        RewardTerm("power", lambda env: terms.power_penalty(env.sim.joint_torque, env.sim.joint_velocities), r.power_weight),
+    ]
+    terminations = [
+        TerminationTerm("far_from_reference", lambda env: terms.far_from_reference(env.body_pos_w, reference_now(env).body_pos_w, task.termination_distance_m)),
+    ]
+    return EnvConfig(
+        sim=SimConfig(num_worlds=task.num_worlds, device=task.device, check_inputs=False, seed=task.seed),
+        observations={"policy": [policy_observation]},
+        rewards=rewards,
+        terminations=terminations,
+        max_episode_s=task.max_episode_s,
+        random_start=task.random_start,
+        hard_motion_sampling=task.hard_motion_sampling,
+        residual_actions=task.residual_actions,
+        action_scale=task.action_scale if task.residual_actions else float(torch.pi),
+        seed=task.seed,
+    )
+
+
+@dataclass
+class PpoConfig:
+    """PPO settings handed to rsl-rl (see the tracker spec's starting point)."""
+
+    num_steps_per_env: int = 32
+    learning_rate: float = 1e-4
+    schedule: str = "adaptive"
+    desired_kl: float = 0.01
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip_param: float = 0.2
+    entropy_coef: float = 0.0
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    max_grad_norm: float = 1.0
+    hidden_dims: tuple[int, ...] = (1024, 512, 256)
+    activation: str = "elu"
+    init_std: float = 0.15
+    save_interval: int = 50
+
+
+def rsl_rl_train_config(ppo: PpoConfig, run_name: str = "tracker") -> dict:
+    """The dict rsl-rl's OnPolicyRunner reads (the only place dicts are used)."""
+    model = {"class_name": "rsl_rl.models.MLPModel", "hidden_dims": list(ppo.hidden_dims), "activation": ppo.activation, "obs_normalization": True}
+    return {
+        "num_steps_per_env": ppo.num_steps_per_env,
+        "save_interval": ppo.save_interval,
+        "run_name": run_name,
+        "logger": "tensorboard",
+        "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+        "check_for_nan": False,  # the environment resets NaN worlds itself and counts them
+        "algorithm": {
+            "class_name": "rsl_rl.algorithms.PPO",
+            "learning_rate": ppo.learning_rate,
+            "schedule": ppo.schedule,
+            "desired_kl": ppo.desired_kl,
+            "gamma": ppo.gamma,
+            "lam": ppo.lam,
+            "clip_param": ppo.clip_param,
+            "entropy_coef": ppo.entropy_coef,
+            "num_learning_epochs": ppo.num_learning_epochs,
+            "num_mini_batches": ppo.num_mini_batches,
+            "max_grad_norm": ppo.max_grad_norm,
+            "value_loss_coef": 1.0,
+            "use_clipped_value_loss": True,
+        },
+        "actor": {**model, "distribution_cfg": {"class_name": "rsl_rl.modules.GaussianDistribution", "init_std": ppo.init_std}},
+        "critic": dict(model),
+    }

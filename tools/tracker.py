@@ -1,0 +1,256 @@
+"""`physreaction train tracker` and `physreaction eval tracker`.
+
+Training runs rsl-rl's PPO on the paired tracking environment; under torchrun every rank builds
+its own Newton model on its own GPU (seed + rank) and rank 0 logs and saves. Checkpoints carry
+the task and PPO configs, so evaluation rebuilds exactly the trained setup and refuses others.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from reaction.io.files import atomic_path, atomic_write_text
+from reaction.motion.clip import InteractionClip
+from reaction.motion.errors import MotionDataError
+from reaction.motion.library import MotionLibrary, find_clip_files
+from tasks.tracking.config import PpoConfig, TrackingTaskConfig, make_tracking_env_config, rsl_rl_train_config
+
+CHECKPOINT_FORMAT = "physreaction-tracker-1"
+OBSERVATION_HORIZON_STEPS = 2  # the goal observation reads the reference one step ahead
+
+
+@dataclass
+class TrainTrackerArgs:
+    """Train the PHC-style tracker with rsl-rl PPO (both partners of each clip in one world)."""
+
+    motions: tuple[Path, ...] = ()
+    """canonical clip files or folders; the built-in interactions are added unless --no-builtin"""
+    builtin: bool = True
+    num_envs: int = 4
+    """humanoids (rsl-rl envs); worlds = num_envs / 2"""
+    device: str = "cpu"
+    max_iterations: int = 2
+    resume: Path | None = None
+    """checkpoint to continue from (its config must match)"""
+    log_dir: Path = Path("runs/tracker")
+    seed: int = 0
+    task: TrackingTaskConfig = field(default_factory=TrackingTaskConfig)
+    ppo: PpoConfig = field(default_factory=PpoConfig)
+
+
+@dataclass
+class EvalTrackerArgs:
+    """Track every clip from its first frame to its end (both partners together) and score it."""
+
+    checkpoint: Path = Path("assets/tracker/tracker.pt")
+    motions: tuple[Path, ...] = ()
+    builtin: bool = False
+    device: str = "cpu"
+    json: Path | None = None
+
+
+def load_clips(motions: tuple[Path, ...], builtin: bool) -> list[InteractionClip]:
+    from reaction.motion.procedural import builtin_clips
+
+    clips = [InteractionClip.load(p) for p in find_clip_files(list(motions))] if motions else []
+    if builtin:
+        clips += builtin_clips()
+    if not clips:
+        raise MotionDataError(", ".join(map(str, motions)) or "<none>", "no motion clips: give --motions or keep the built-in interactions")
+    for clip in clips:
+        if clip.num_persons != 2:
+            raise MotionDataError(clip.name, f"the tracker trains on two-person clips, this one has {clip.num_persons}")
+        if clip.num_frames < OBSERVATION_HORIZON_STEPS + 1:
+            raise MotionDataError(clip.name, f"clip has {clip.num_frames} frames, shorter than the observation horizon ({OBSERVATION_HORIZON_STEPS + 1})")
+    return clips
+
+
+def _rank() -> tuple[int, int]:
+    return int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
+
+
+def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: str | None):
+    from rsl_rl.runners import OnPolicyRunner
+
+    from envs.paired_env import PairedMotionEnv
+    from envs.rsl_rl_env import PairedTrackingVecEnv
+
+    class AtomicRunner(OnPolicyRunner):
+        """rsl-rl's runner, saving checkpoints atomically and with our configs in ``infos``."""
+
+        def save(self, path: str, infos: dict | None = None) -> None:
+            saved = self.alg.save()
+            saved["iter"] = self.current_learning_iteration
+            saved["infos"] = checkpoint_infos(args)
+            with atomic_path(path) as tmp:
+                torch.save(saved, tmp)
+
+    if args.num_envs < 2 or args.num_envs % 2:
+        raise ValueError(f"--num-envs counts humanoids and must be even (two per world), got {args.num_envs}")
+    rank, local_rank = _rank()
+    device = args.device
+    if int(os.getenv("WORLD_SIZE", "1")) > 1:
+        device = f"cuda:{local_rank}"  # one rank per GPU
+    task = dataclasses.replace(args.task, num_worlds=args.num_envs // 2, device=device, seed=args.seed + rank)
+    library = MotionLibrary(clips, device=_torch_device(device))
+    env = PairedMotionEnv(make_tracking_env_config(task), library)
+    vec_env = PairedTrackingVecEnv(env)
+    runner = AtomicRunner(vec_env, rsl_rl_train_config(args.ppo), log_dir=log_dir, device=str(_torch_device(device)))
+    return runner, env
+
+
+def _torch_device(name: str) -> torch.device:
+    return torch.device("cuda", int(name.split(":")[1]) if ":" in name else 0) if name.startswith("cuda") else torch.device("cpu")
+
+
+def checkpoint_infos(args: TrainTrackerArgs) -> dict:
+    task = dataclasses.asdict(args.task)
+    task.pop("num_worlds"), task.pop("device"), task.pop("seed")
+    return {"format": CHECKPOINT_FORMAT, "task": task, "ppo": dataclasses.asdict(args.ppo)}
+
+
+def _check_compatible(infos: dict | None, args: TrainTrackerArgs, path: Path) -> None:
+    expected = checkpoint_infos(args)
+    if not infos or infos.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a PhysReaction tracker checkpoint (format {None if not infos else infos.get('format')!r})")
+    for key in ("task", "ppo"):
+        saved = json.loads(json.dumps(infos[key]))
+        wanted = json.loads(json.dumps(expected[key]))
+        if saved != wanted:
+            differences = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
+            raise ValueError(f"{path}: checkpoint was trained with another {key} config (differs in: {', '.join(differences)})")
+
+
+def run_train_tracker(args: TrainTrackerArgs) -> int:
+    rank, _ = _rank()
+    clips = load_clips(args.motions, args.builtin)
+    log_dir = str(args.log_dir) if rank == 0 else None
+    if args.resume is not None:
+        # Resume with the checkpoint's own configs, so that nothing silently changes.
+        infos = torch.load(args.resume, map_location="cpu", weights_only=True).get("infos")
+        if infos and infos.get("format") == CHECKPOINT_FORMAT:
+            args = dataclasses.replace(args, task=TrackingTaskConfig(**{**dataclasses.asdict(args.task), **infos["task"]}), ppo=_ppo_from(infos["ppo"]))
+    runner, env = _make_runner(args, clips, log_dir)
+    if args.resume is not None:
+        infos = torch.load(args.resume, map_location="cpu", weights_only=True).get("infos")
+        _check_compatible(infos, args, args.resume)
+        runner.load(str(args.resume), map_location=str(env.device))
+        print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")
+    start = time.perf_counter()
+    first_iteration = runner.current_learning_iteration
+    runner.learn(args.max_iterations)
+    elapsed = time.perf_counter() - start
+    if rank == 0:
+        iterations = runner.current_learning_iteration - first_iteration + (1 if first_iteration == 0 else 0)
+        steps = iterations * args.ppo.num_steps_per_env * args.num_envs * int(os.getenv("WORLD_SIZE", "1"))
+        summary = {
+            "iterations": runner.current_learning_iteration,
+            "env_steps": steps,
+            "env_steps_per_s": steps / elapsed,
+            "wall_s": elapsed,
+            "num_envs_per_rank": args.num_envs,
+            "world_size": int(os.getenv("WORLD_SIZE", "1")),
+            "device": str(env.device),
+            "nan_resets": int(env.nan_resets),
+        }
+        atomic_write_text(Path(args.log_dir) / "train_summary.json", json.dumps(summary, indent=2) + "\n")
+        print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _ppo_from(values: dict) -> PpoConfig:
+    values = dict(values)
+    values["hidden_dims"] = tuple(values["hidden_dims"])
+    return PpoConfig(**values)
+
+
+# ----------------------------------------------------------------------------------------------
+def load_policy(checkpoint: Path, example_obs, device: torch.device):
+    """The trained actor (deterministic) and the checkpoint's task/PPO configs."""
+    from rsl_rl.models import MLPModel
+
+    if not checkpoint.is_file():
+        raise FileNotFoundError(f"{checkpoint}: no such checkpoint")
+    saved = torch.load(checkpoint, map_location=device, weights_only=True)
+    infos = saved.get("infos") or {}
+    if infos.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{checkpoint}: not a PhysReaction tracker checkpoint")
+    ppo = _ppo_from(infos["ppo"])
+    train_cfg = rsl_rl_train_config(ppo)
+    actor_cfg = {k: v for k, v in train_cfg["actor"].items() if k != "class_name"}
+    actor = MLPModel(example_obs, train_cfg["obs_groups"], "actor", 69, **actor_cfg).to(device)
+    try:
+        actor.load_state_dict(saved["actor_state_dict"])
+    except RuntimeError as error:
+        raise ValueError(f"{checkpoint}: the actor does not fit this observation layout ({str(error).splitlines()[0]})") from None
+    actor.eval()
+    return actor, infos
+
+
+def run_eval_tracker(args: EvalTrackerArgs) -> dict:
+    from envs.paired_env import PairedMotionEnv
+    from envs.rsl_rl_env import PairedTrackingVecEnv
+    from reaction.metrics.tracking import tracking_metrics
+
+    clips = load_clips(args.motions, args.builtin)
+    device = _torch_device(args.device)
+    saved = torch.load(args.checkpoint, map_location="cpu", weights_only=True) if args.checkpoint.is_file() else {}
+    infos = saved.get("infos") or {}
+    if not infos:
+        raise FileNotFoundError(f"{args.checkpoint}: no such checkpoint (or not a tracker checkpoint)")
+    task = TrackingTaskConfig(**{**infos["task"], "num_worlds": len(clips), "device": args.device, "random_start": False, "hard_motion_sampling": False})
+    library = MotionLibrary(clips, device=device)
+    env = PairedMotionEnv(make_tracking_env_config(task), library)
+    vec_env = PairedTrackingVecEnv(env)
+    actor, _ = load_policy(args.checkpoint, vec_env.get_observations(), device)
+
+    frames = torch.as_tensor([c.num_frames for c in clips], device=device)
+    steps = int(frames.max()) - 1
+    obs = env.start_clips(torch.arange(len(clips), device=device))
+    sim_pos = torch.zeros(steps + 1, len(clips), 2, 24, 3, device=device)
+    ref_pos = torch.zeros_like(sim_pos)
+    sim_pos[0], ref_pos[0] = env.body_pos_w, env.reference(0).body_pos_w
+    start = time.perf_counter()
+    with torch.inference_mode():
+        for t in range(1, steps + 1):
+            flat = vec_env._flatten_obs(obs)
+            actions = actor(flat).view(len(clips), 2, -1)
+            obs, *_ = env.step(actions, auto_reset=False)
+            sim_pos[t], ref_pos[t] = env.body_pos_w, env.reference(0).body_pos_w
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    elapsed = time.perf_counter() - start
+    valid = torch.arange(steps + 1, device=device)[:, None] < frames[None, :]
+    metrics = tracking_metrics(sim_pos.flatten(1, 2), ref_pos.flatten(1, 2), valid.repeat_interleave(2, dim=1))
+    per_clip = []
+    for i, clip in enumerate(clips):
+        rows = slice(2 * i, 2 * i + 2)
+        per_clip.append({
+            "clip": clip.name,
+            "frames": clip.num_frames,
+            "success": bool(metrics["success"][rows].all()),
+            "success_per_person": [bool(v) for v in metrics["success"][rows]],
+            **{k: float(metrics[k][rows].mean()) for k in ("g_mpjpe_mm", "mpjpe_mm", "accel_error_mm", "velocity_error_mm")},
+        })  # fmt: skip
+    result = {
+        "checkpoint": str(args.checkpoint),
+        "device": str(device),
+        "clips": len(clips),
+        "success_rate": sum(c["success"] for c in per_clip) / len(per_clip),
+        "success_rate_per_person": float(metrics["success"].float().mean()),
+        **{k: float(metrics[k].mean()) for k in ("g_mpjpe_mm", "mpjpe_mm", "accel_error_mm", "velocity_error_mm")},
+        "eval_steps_per_s": steps * 2 * len(clips) / elapsed,
+        "per_clip": per_clip,
+    }
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        atomic_write_text(args.json, text + "\n")
+    return result
