@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 
 import torch
 from rsl_rl.env import VecEnv
+from rsl_rl.utils.log_writer import LogWriter
 from tensordict import TensorDict
 
 from envs.paired_env import PairedMotionEnv
@@ -54,3 +57,45 @@ def _plain(value):
     if isinstance(value, (tuple, list)):
         return [_plain(v) for v in value]
     return value
+
+
+class ScalarLogWriter(LogWriter):
+    """rsl-rl log writer: every scalar to ``scalars.jsonl`` and, where installed, to TensorBoard.
+
+    The JSON lines make training curves readable without TensorBoard (and on machines without it).
+    """
+
+    def __init__(self, log_dir: str, flush_secs: int = 10):
+        self.log_dir = log_dir
+        os.makedirs(log_dir, exist_ok=True)
+        self._file = open(os.path.join(log_dir, "scalars.jsonl"), "a", buffering=1)
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tensorboard = SummaryWriter(log_dir=log_dir, flush_secs=flush_secs)
+        except ImportError:
+            self._tensorboard = None
+
+    def add_scalar(self, tag: str, scalar_value: float, global_step: int) -> None:
+        value = float(scalar_value)
+        self._file.write(json.dumps({"tag": tag, "value": value, "step": int(global_step)}) + "\n")
+        if self._tensorboard is not None:
+            self._tensorboard.add_scalar(tag, value, global_step)
+
+    def store_config(self, env_cfg, train_cfg) -> None:
+        with open(os.path.join(self.log_dir, "train_config.json"), "w") as handle:
+            json.dump({"env": env_cfg, "train": train_cfg}, handle, indent=2, default=str)
+
+    def save_model(self, model_path: str, it: int) -> None:
+        pass
+
+    def save_file(self, path: str) -> None:
+        pass
+
+    def save_video(self, video, it: int) -> None:
+        pass
+
+    def stop(self) -> None:
+        self._file.close()
+        if self._tensorboard is not None:
+            self._tensorboard.close()

@@ -37,6 +37,8 @@ class TrainTrackerArgs:
     """humanoids (rsl-rl envs); worlds = num_envs / 2"""
     device: str = "cpu"
     max_iterations: int = 2
+    max_minutes: float | None = None
+    """stop (with a checkpoint) once this much wall time has passed, even before max_iterations"""
     resume: Path | None = None
     """checkpoint to continue from (its config must match)"""
     log_dir: Path = Path("runs/tracker")
@@ -136,7 +138,8 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
         # Resume with the checkpoint's own configs, so that nothing silently changes.
         infos = torch.load(args.resume, map_location="cpu", weights_only=True).get("infos")
         if infos and infos.get("format") == CHECKPOINT_FORMAT:
-            args = dataclasses.replace(args, task=TrackingTaskConfig(**{**dataclasses.asdict(args.task), **infos["task"]}), ppo=_ppo_from(infos["ppo"]))
+            task = TrackingTaskConfig.from_dict(dataclasses.asdict(args.task) | infos["task"])
+            args = dataclasses.replace(args, task=task, ppo=_ppo_from(infos["ppo"]))
     runner, env = _make_runner(args, clips, log_dir)
     if args.resume is not None:
         infos = torch.load(args.resume, map_location="cpu", weights_only=True).get("infos")
@@ -144,14 +147,27 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
         runner.load(str(args.resume), map_location=str(env.device))
         print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")
     start = time.perf_counter()
-    first_iteration = runner.current_learning_iteration
-    runner.learn(args.max_iterations)
+    done = 0
+    # Learn in chunks so that a wall-time budget can end the run cleanly, with a checkpoint.
+    chunk = args.max_iterations if args.max_minutes is None else max(1, min(args.max_iterations, 10))
+    while done < args.max_iterations:
+        step = min(chunk, args.max_iterations - done)
+        runner.learn(step)
+        runner.current_learning_iteration += 1  # rsl-rl leaves it at the last finished iteration
+        done += step
+        elapsed = time.perf_counter() - start
+        if args.max_minutes is not None:
+            per_iteration = elapsed / done
+            if elapsed + per_iteration * chunk > 60.0 * args.max_minutes:
+                break
     elapsed = time.perf_counter() - start
     if rank == 0:
-        iterations = runner.current_learning_iteration - first_iteration + (1 if first_iteration == 0 else 0)
-        steps = iterations * args.ppo.num_steps_per_env * args.num_envs * int(os.getenv("WORLD_SIZE", "1"))
+        runner.save(str(Path(args.log_dir) / "model_final.pt"))
+        export_tracker(Path(args.log_dir) / "model_final.pt", Path(args.log_dir) / "tracker.pt")
+        steps = done * args.ppo.num_steps_per_env * args.num_envs * int(os.getenv("WORLD_SIZE", "1"))
         summary = {
-            "iterations": runner.current_learning_iteration,
+            "iterations_this_run": done,
+            "iterations_total": runner.current_learning_iteration,
             "env_steps": steps,
             "env_steps_per_s": steps / elapsed,
             "wall_s": elapsed,
@@ -163,6 +179,15 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
         atomic_write_text(Path(args.log_dir) / "train_summary.json", json.dumps(summary, indent=2) + "\n")
         print(json.dumps(summary, indent=2))
     return 0
+
+
+def export_tracker(checkpoint: Path, out: Path) -> Path:
+    """Actor-only copy of a training checkpoint (half precision): what eval, demo and users load."""
+    saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    actor = {k: (v.half() if v.is_floating_point() else v) for k, v in saved["actor_state_dict"].items()}
+    with atomic_path(out) as tmp:
+        torch.save({"actor_state_dict": actor, "infos": saved["infos"], "iter": saved["iter"]}, tmp)
+    return out
 
 
 def _ppo_from(values: dict) -> PpoConfig:
@@ -187,7 +212,7 @@ def load_policy(checkpoint: Path, example_obs, device: torch.device):
     actor_cfg = {k: v for k, v in train_cfg["actor"].items() if k != "class_name"}
     actor = MLPModel(example_obs, train_cfg["obs_groups"], "actor", 69, **actor_cfg).to(device)
     try:
-        actor.load_state_dict(saved["actor_state_dict"])
+        actor.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in saved["actor_state_dict"].items()})
     except RuntimeError as error:
         raise ValueError(f"{checkpoint}: the actor does not fit this observation layout ({str(error).splitlines()[0]})") from None
     actor.eval()
@@ -205,7 +230,7 @@ def run_eval_tracker(args: EvalTrackerArgs) -> dict:
     infos = saved.get("infos") or {}
     if not infos:
         raise FileNotFoundError(f"{args.checkpoint}: no such checkpoint (or not a tracker checkpoint)")
-    task = TrackingTaskConfig(**{**infos["task"], "num_worlds": len(clips), "device": args.device, "random_start": False, "hard_motion_sampling": False})
+    task = TrackingTaskConfig.from_dict(infos["task"], num_worlds=len(clips), device=args.device, random_start=False, hard_motion_sampling=False)
     library = MotionLibrary(clips, device=device)
     env = PairedMotionEnv(make_tracking_env_config(task), library)
     vec_env = PairedTrackingVecEnv(env)

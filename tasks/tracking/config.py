@@ -54,6 +54,14 @@ class TrackingTaskConfig:
     action_scale: float = 0.5
     seed: int = 0
 
+    @classmethod
+    def from_dict(cls, values: dict, **overrides) -> TrackingTaskConfig:
+        """Inverse of dataclasses.asdict (as stored in checkpoints), with overrides."""
+        values = {**values, **overrides}
+        if isinstance(values.get("rewards"), dict):
+            values["rewards"] = TrackingRewardConfig(**values["rewards"])
+        return cls(**values)
+
 
 def _sim_state(env: PairedMotionEnv):
     return env.body_pos_w, env.body_quat_w, env.body_lin_vel_w, env.body_ang_vel_w
@@ -125,7 +133,7 @@ def rsl_rl_train_config(ppo: PpoConfig, run_name: str = "tracker") -> dict:
         "num_steps_per_env": ppo.num_steps_per_env,
         "save_interval": ppo.save_interval,
         "run_name": run_name,
-        "logger": "tensorboard",
+        "logger": {"class_name": "envs.rsl_rl_env.ScalarLogWriter"},
         "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
         "check_for_nan": False,  # the environment resets NaN worlds itself and counts them
         "algorithm": {
