@@ -1,0 +1,153 @@
+"""The tracking task: pure terms against hand-computed values, the environment, PPO and checkpoints."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from reaction.humanoid import NUM_BODIES, NUM_DOFS
+from reaction.math import quat_from_axis_angle
+from reaction.motion import MotionDataError
+from reaction.motion.library import MotionLibrary
+from reaction.motion.procedural import builtin_clips
+from tasks.tracking import terms
+from tasks.tracking.config import TrackingTaskConfig, make_tracking_env_config
+
+
+def _standing(n=2):
+    pos = torch.zeros(n, NUM_BODIES, 3)
+    pos[..., 2] = torch.linspace(0.1, 1.6, NUM_BODIES)
+    quat = torch.zeros(n, NUM_BODIES, 4)
+    quat[..., 3] = 1.0
+    return pos, quat, torch.zeros(n, NUM_BODIES, 3), torch.zeros(n, NUM_BODIES, 3)
+
+
+def test_observation_sizes_and_heading_invariance():
+    pos, quat, lin, ang = _standing()
+    assert terms.SELF_OBS_DIM == 358 and terms.GOAL_OBS_DIM == 576
+    self_obs = terms.self_observation(pos, quat, lin, ang)
+    goal = terms.goal_observation(pos, quat, lin, ang, pos + 0.1, quat, lin, ang)
+    assert self_obs.shape == (2, 358) and goal.shape == (2, 576)
+    # Turning and moving the whole scene changes nothing the policy sees.
+    yaw = quat_from_axis_angle(torch.tensor([0.0, 0.0, 1.1])).expand(2, NUM_BODIES, 4)
+    from reaction.math import quat_apply, quat_mul
+
+    moved = quat_apply(yaw, pos) + torch.tensor([3.0, -2.0, 0.0])
+    turned = quat_mul(yaw, quat)
+    ref_moved = quat_apply(yaw, pos + 0.1) + torch.tensor([3.0, -2.0, 0.0])
+    assert torch.allclose(terms.self_observation(moved, turned, lin, ang), self_obs, atol=1e-5)
+    assert torch.allclose(terms.goal_observation(moved, turned, lin, ang, ref_moved, turned, lin, ang), goal, atol=1e-5)
+
+
+def test_reward_terms_match_hand_computed_values():
+    pos, quat, lin, ang = _standing(1)
+    offset = pos.clone()
+    offset[0, 3] += torch.tensor([0.1, 0.0, 0.0])  # one body 10 cm off: mean squared error 0.01 / 24
+    assert terms.body_position_reward(pos, offset, k=100.0).item() == pytest.approx(math.exp(-100 * 0.01 / 24), rel=1e-5)
+    rotated = quat.clone()
+    rotated[0, 5] = quat_from_axis_angle(torch.tensor([0.0, 0.5, 0.0]))  # one body turned 0.5 rad
+    assert terms.body_rotation_reward(quat, rotated, k=10.0).item() == pytest.approx(math.exp(-10 * 0.25 / 24), rel=1e-4)
+    fast = lin.clone()
+    fast[0, :, 0] = 2.0  # every body 2 m/s off: mean squared error 4
+    assert terms.velocity_reward(lin, fast, k=0.1).item() == pytest.approx(math.exp(-0.4), rel=1e-6)
+    torque = torch.full((1, NUM_DOFS), 10.0)
+    velocity = torch.full((1, NUM_DOFS), -0.5)
+    assert terms.power_penalty(torque, velocity).item() == pytest.approx(69 * 5.0)
+
+
+def test_termination_fires_past_the_threshold_but_ignores_the_feet():
+    pos, *_ = _standing(1)
+    ref = pos.clone()
+    ref[0, 13, 0] += 0.49  # head 49 cm off
+    assert not terms.far_from_reference(pos, ref, 0.5).item()
+    ref[0, 13, 0] += 0.02  # 51 cm
+    assert terms.far_from_reference(pos, ref, 0.5).item()
+    feet_only = pos.clone()
+    feet_only[0, [3, 4, 7, 8], 0] += 1.0  # ankles and toes are excepted
+    assert not terms.far_from_reference(pos, feet_only, 0.5).item()
+
+
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def env():
+    from envs.paired_env import PairedMotionEnv
+
+    library = MotionLibrary(builtin_clips(["high_five", "push_and_step_back"]))
+    return PairedMotionEnv(make_tracking_env_config(TrackingTaskConfig(num_worlds=2)), library)
+
+
+def test_reset_puts_both_partners_exactly_in_the_reference_state(env):
+    env.start_clips(torch.tensor([0, 1]), torch.tensor([1.0, 2.0]))
+    ref = env.reference(0)
+    assert torch.allclose(env.body_pos_w, ref.body_pos_w, atol=1e-5)
+    assert torch.allclose(env.sim.joint_angles, ref.joint_angles, atol=1e-6)
+    assert torch.allclose(env.body_lin_vel_w[:, :, 0], ref.body_lin_vel_w[:, :, 0], atol=1e-4)
+    obs = env.observations()["policy"]
+    assert obs.shape == (2, 2, 934)
+    # At the reference state the goal's position differences are zero.
+    goal = obs[..., 358:].reshape(2, 2, NUM_BODIES, 24)
+    assert goal[..., :3].abs().max() < 0.15  # next frame is 1/30 s ahead
+
+
+def test_nan_in_one_world_resets_that_world_only_and_is_counted(env):
+    env.start_clips(torch.tensor([0, 1]))
+    before = int(env.nan_resets)
+    env.sim.joint_q[1, 0, 7] = float("nan")  # poison world 1's physics
+    env.sim.body_pose_w[1, 0, 3, 0] = float("nan")
+    obs, reward, done, time_out, log = env.step(torch.zeros(2, 2, NUM_DOFS))
+    assert done.tolist() == [False, True]
+    assert int(env.nan_resets) == before + 1
+    assert torch.isfinite(obs["policy"]).all() and torch.isfinite(reward).all()
+    assert torch.isfinite(env.sim.body_pose_w).all()
+
+
+def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_path):
+    from tools.tracker import EvalTrackerArgs, TrainTrackerArgs, load_policy, run_eval_tracker, run_train_tracker
+
+    args = TrainTrackerArgs(num_envs=4, max_iterations=2, log_dir=tmp_path / "run")
+    args.ppo.num_steps_per_env = 4
+    args.ppo.hidden_dims = (32, 32)
+    assert run_train_tracker(args) == 0
+    assert (tmp_path / "run" / "tracker.pt").is_file() and (tmp_path / "run" / "scalars.jsonl").stat().st_size > 0
+    obs = {"policy": torch.randn(5, 934)}
+    from tensordict import TensorDict
+
+    obs = TensorDict(obs, batch_size=[5])
+    full, _ = load_policy(tmp_path / "run" / "model_final.pt", obs, torch.device("cpu"))
+    small, _ = load_policy(tmp_path / "run" / "tracker.pt", obs, torch.device("cpu"))
+    assert torch.allclose(full(obs), small(obs), atol=2e-2)  # the export is half precision
+    assert torch.equal(small(obs), small(obs))  # deterministic actions
+
+    # Resuming continues the iteration count; a different config is refused.
+    resumed = TrainTrackerArgs(num_envs=4, max_iterations=1, log_dir=tmp_path / "run2", resume=tmp_path / "run" / "model_final.pt")
+    resumed.ppo.num_steps_per_env = 4
+    resumed.ppo.hidden_dims = (32, 32)
+    assert run_train_tracker(resumed) == 0
+    from tools.tracker import _check_compatible
+
+    other = TrainTrackerArgs()
+    saved = torch.load(tmp_path / "run" / "tracker.pt", weights_only=True)
+    with pytest.raises(ValueError, match="another ppo config"):
+        _check_compatible(saved["infos"], other, tmp_path / "run" / "tracker.pt")
+    result = run_eval_tracker(EvalTrackerArgs(checkpoint=tmp_path / "run" / "tracker.pt", builtin=True))
+    assert result["clips"] == 4 and 0.0 <= result["success_rate"] <= 1.0 and result["g_mpjpe_mm"] > 0
+
+
+def test_bad_tracker_inputs_give_clear_errors(tmp_path):
+    from tools.tracker import load_clips, load_policy
+
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(MotionDataError, match="no clip files"):
+        load_clips((tmp_path / "empty",), builtin=False)
+    short = builtin_clips(["high_five"])[0]
+    from reaction.motion.clip import InteractionClip
+
+    tiny = InteractionClip.from_joint_angles(short.root_pos_w[:, :2], short.root_quat_w[:, :2], short.joint_angles[:, :2], name="tiny")
+    tiny.save(tmp_path / "tiny.npz")
+    with pytest.raises(MotionDataError, match="shorter than the observation horizon"):
+        load_clips((tmp_path / "tiny.npz",), builtin=False)
+    torch.save({"actor_state_dict": {}, "infos": {"format": "something-else"}}, tmp_path / "foreign.pt")
+    with pytest.raises(ValueError, match="not a PhysReaction tracker checkpoint"):
+        load_policy(tmp_path / "foreign.pt", None, torch.device("cpu"))
