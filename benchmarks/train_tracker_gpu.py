@@ -44,7 +44,7 @@ def main() -> None:
         run_train_tracker(train)
         for name in ("tracker.pt", "train_summary.json", "scalars.jsonl", "train_config.json"):
             shutil.copy(RUN / name, args.out / (f"{args.phase}_{name}" if name != "tracker.pt" else name))
-    if args.phase in ("resume", "eval"):
+    if args.phase in ("train", "resume", "eval"):
         checkpoint = RUN / "tracker.pt"
         results = {
             "train": run_eval_tracker(EvalTrackerArgs(checkpoint=checkpoint, motions=train_clips, builtin=True, device=args.device)),
