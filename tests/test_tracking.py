@@ -134,6 +134,19 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     result = run_eval_tracker(EvalTrackerArgs(checkpoint=tmp_path / "run" / "tracker.pt", builtin=True))
     assert result["clips"] == 4 and 0.0 <= result["success_rate"] <= 1.0 and result["g_mpjpe_mm"] > 0
 
+    # The demo simulates both partners with a checkpoint and shows the reference as a ghost.
+    from tools.cli import main
+
+    assert main(["demo", "--interaction", "high_five", "--out", str(tmp_path / "demo"), "--checkpoint", str(tmp_path / "run" / "tracker.pt")]) == 0
+    import json
+
+    metrics = json.loads((tmp_path / "demo" / "metrics.json").read_text())
+    assert metrics["mode"] == "tracked-simulation" and metrics["tracking"]["clips"] == 1
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(tmp_path / "demo" / "high_five.usd"))
+    assert stage.GetPrimAtPath("/World/Reference/Actor/Head").IsValid()
+
 
 def test_bad_tracker_inputs_give_clear_errors(tmp_path):
     from tools.tracker import load_clips, load_policy

@@ -219,61 +219,95 @@ def load_policy(checkpoint: Path, example_obs, device: torch.device):
     return actor, infos
 
 
-def run_eval_tracker(args: EvalTrackerArgs) -> dict:
+@dataclass
+class TrackedRollout:
+    """Both partners of every clip tracked from frame 0 to the clip's end (padded to the longest)."""
+
+    clips: list[InteractionClip]
+    recorded: list[InteractionClip]  # the simulated motion, canonical format, one per clip
+    metrics: dict[str, torch.Tensor]  # per humanoid (2 * clips,), see reaction.metrics.tracking
+    steps_per_s: float  # humanoid control steps per second
+
+
+def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str = "cpu") -> TrackedRollout:
+    """Run the tracker on every clip at once, one world per clip; no early termination."""
     from envs.paired_env import PairedMotionEnv
     from envs.rsl_rl_env import PairedTrackingVecEnv
     from reaction.metrics.tracking import tracking_metrics
+    from reaction.sim.recorder import RolloutRecorder
 
-    clips = load_clips(args.motions, args.builtin)
-    device = _torch_device(args.device)
-    saved = torch.load(args.checkpoint, map_location="cpu", weights_only=True) if args.checkpoint.is_file() else {}
+    device = _torch_device(device_name)
+    saved = torch.load(checkpoint, map_location="cpu", weights_only=True) if checkpoint.is_file() else {}
     infos = saved.get("infos") or {}
     if not infos:
-        raise FileNotFoundError(f"{args.checkpoint}: no such checkpoint (or not a tracker checkpoint)")
-    task = TrackingTaskConfig.from_dict(infos["task"], num_worlds=len(clips), device=args.device, random_start=False, hard_motion_sampling=False)
-    library = MotionLibrary(clips, device=device)
-    env = PairedMotionEnv(make_tracking_env_config(task), library)
+        raise FileNotFoundError(f"{checkpoint}: no such checkpoint (or not a tracker checkpoint)")
+    task = TrackingTaskConfig.from_dict(infos["task"], num_worlds=len(clips), device=device_name, random_start=False, hard_motion_sampling=False)
+    env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(clips, device=device))
     vec_env = PairedTrackingVecEnv(env)
-    actor, _ = load_policy(args.checkpoint, vec_env.get_observations(), device)
+    actor, _ = load_policy(checkpoint, vec_env.get_observations(), device)
 
     frames = torch.as_tensor([c.num_frames for c in clips], device=device)
     steps = int(frames.max()) - 1
     obs = env.start_clips(torch.arange(len(clips), device=device))
-    sim_pos = torch.zeros(steps + 1, len(clips), 2, 24, 3, device=device)
-    ref_pos = torch.zeros_like(sim_pos)
-    sim_pos[0], ref_pos[0] = env.body_pos_w, env.reference(0).body_pos_w
+    recorder = RolloutRecorder(env.sim, steps + 1)
+    ref_pos = torch.zeros(steps + 1, len(clips), 2, 24, 3, device=device)
+    recorder.record()
+    ref_pos[0] = env.reference(0).body_pos_w
     start = time.perf_counter()
     with torch.inference_mode():
         for t in range(1, steps + 1):
-            flat = vec_env._flatten_obs(obs)
-            actions = actor(flat).view(len(clips), 2, -1)
+            actions = actor(vec_env._flatten_obs(obs)).view(len(clips), 2, -1)
             obs, *_ = env.step(actions, auto_reset=False)
-            sim_pos[t], ref_pos[t] = env.body_pos_w, env.reference(0).body_pos_w
+            recorder.record()
+            ref_pos[t] = env.reference(0).body_pos_w
     if device.type == "cuda":
         torch.cuda.synchronize(device)
     elapsed = time.perf_counter() - start
+    recorded = recorder.clips("tracked")
+    sim_pos = torch.stack([torch.from_numpy(c.body_pos_w) for c in recorded], dim=2).permute(1, 2, 0, 3, 4).to(device)  # (T, W, 2, 24, 3)
     valid = torch.arange(steps + 1, device=device)[:, None] < frames[None, :]
     metrics = tracking_metrics(sim_pos.flatten(1, 2), ref_pos.flatten(1, 2), valid.repeat_interleave(2, dim=1))
+    for clip, rollout in zip(clips, recorded):
+        rollout.name = f"{clip.name}_tracked"
+        rollout.metadata.update({"reference": clip.name, "checkpoint": str(checkpoint)})
+    trimmed = [_trim(r, c.num_frames) for r, c in zip(recorded, clips)]
+    return TrackedRollout(clips, trimmed, metrics, steps * 2 * len(clips) / elapsed)
+
+
+def _trim(clip: InteractionClip, frames: int) -> InteractionClip:
+    keys = ("root_pos_w", "root_quat_w", "joint_angles", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities", "foot_contact")
+    return InteractionClip(**{k: getattr(clip, k)[:, :frames] for k in keys}, fps=clip.fps, name=clip.name, metadata=clip.metadata)
+
+
+METRIC_KEYS = ("g_mpjpe_mm", "mpjpe_mm", "accel_error_mm", "velocity_error_mm")
+
+
+def summarize(rollout: TrackedRollout) -> dict:
+    metrics = rollout.metrics
     per_clip = []
-    for i, clip in enumerate(clips):
+    for i, clip in enumerate(rollout.clips):
         rows = slice(2 * i, 2 * i + 2)
         per_clip.append({
             "clip": clip.name,
             "frames": clip.num_frames,
             "success": bool(metrics["success"][rows].all()),
             "success_per_person": [bool(v) for v in metrics["success"][rows]],
-            **{k: float(metrics[k][rows].mean()) for k in ("g_mpjpe_mm", "mpjpe_mm", "accel_error_mm", "velocity_error_mm")},
+            **{k: float(metrics[k][rows].mean()) for k in METRIC_KEYS},
         })  # fmt: skip
-    result = {
-        "checkpoint": str(args.checkpoint),
-        "device": str(device),
-        "clips": len(clips),
+    return {
+        "clips": len(per_clip),
         "success_rate": sum(c["success"] for c in per_clip) / len(per_clip),
         "success_rate_per_person": float(metrics["success"].float().mean()),
-        **{k: float(metrics[k].mean()) for k in ("g_mpjpe_mm", "mpjpe_mm", "accel_error_mm", "velocity_error_mm")},
-        "eval_steps_per_s": steps * 2 * len(clips) / elapsed,
+        **{k: float(metrics[k].mean()) for k in METRIC_KEYS},
+        "eval_steps_per_s": rollout.steps_per_s,
         "per_clip": per_clip,
     }
+
+
+def run_eval_tracker(args: EvalTrackerArgs) -> dict:
+    clips = load_clips(args.motions, args.builtin)
+    rollout = track_clips(args.checkpoint, clips, args.device)
+    result = {"checkpoint": str(args.checkpoint), "device": args.device, **summarize(rollout)}
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:

@@ -41,10 +41,15 @@ class RolloutRecorder:
         root_pos = self.root_pos_w[:n].permute(1, 2, 0, 3).cpu()
         root_quat = self.root_quat_w[:n].permute(1, 2, 0, 3).cpu()
         angles = self.joint_angles[:n].permute(1, 2, 0, 3).cpu()
+        # A world whose physics diverged keeps a valid clip: NaN frames become the origin, rest pose.
+        broken = ~(torch.isfinite(root_pos).all(-1) & torch.isfinite(root_quat).all(-1) & torch.isfinite(angles).all(-1))
+        root_pos = torch.where(broken[..., None], torch.zeros_like(root_pos), root_pos)
+        root_quat = torch.where(broken[..., None], torch.tensor([0.0, 0.0, 0.0, 1.0]), root_quat)
+        angles = torch.where(broken[..., None], torch.zeros_like(angles), angles)
         config = self.sim.config
         out = []
         for world in range(self.sim.num_worlds):
-            meta = {"source_format": "rollout", "roles": ["actor", "reactor"], "world": world, **(metadata or {})}
+            meta = {"source_format": "rollout", "roles": ["actor", "reactor"], "world": world, "diverged_frames": int(broken[world].any(0).sum()), **(metadata or {})}
             out.append(
                 InteractionClip.from_joint_angles(
                     root_pos[world], root_quat[world], angles[world], fps=config.control_hz, name=f"{name}_w{world}", metadata=meta, humanoid=config.actor
