@@ -158,6 +158,7 @@ class PairedSimulation:
                 njmax=solver_cfg.njmax_per_world,
                 nconmax=solver_cfg.nconmax_per_world,
             )
+            self._quiet_iteration_warnings()
             self.state_0 = self.model.state()
             self.state_1 = self.model.state()
             self.control = self.model.control()
@@ -188,6 +189,15 @@ class PairedSimulation:
                     self._substeps()
             self.graph = capture.graph
             self.reset_worlds(torch.arange(self.num_worlds, device=self.torch_device), **self.default_reset_state())
+
+    def _quiet_iteration_warnings(self) -> None:
+        """Hitting the (deliberately small) solver iteration caps is expected, not an overflow:
+        keep MuJoCo-Warp's per-step warnings for real capacity overflows only."""
+        import mujoco_warp
+
+        options = self.solver.mjw_model.opt
+        capped = int(mujoco_warp.OverflowType.ITERATIONS) | int(mujoco_warp.OverflowType.LS_ITERATIONS)
+        options.warn_overflow = int(options.warn_overflow) & ~capped
 
     # ----------------------------------------------------------------------------------------
     # Views
