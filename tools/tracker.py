@@ -132,6 +132,7 @@ def _check_compatible(infos: dict | None, args: TrainTrackerArgs, path: Path) ->
 
 def run_train_tracker(args: TrainTrackerArgs) -> int:
     rank, _ = _rank()
+    torch.manual_seed(args.seed + rank)  # ranks explore differently; rsl-rl syncs the weights
     clips = load_clips(args.motions, args.builtin)
     log_dir = str(args.log_dir) if rank == 0 else None
     if args.resume is not None:
