@@ -115,6 +115,10 @@ class PairedMotionEnv:
         self.clip_time = torch.where(world_mask, new_times, self.clip_time)
         self.episode_steps = torch.where(world_mask, torch.zeros_like(self.episode_steps), self.episode_steps)
         self.clip_episodes.index_add_(0, self.clip_ids, world_mask.float())
+        self._place_at_reference(world_mask)
+
+    def _place_at_reference(self, world_mask: torch.Tensor) -> None:
+        """Simulated state := reference state at clip_time, for the worlds in ``world_mask``."""
         self._reference.clear()
         ref = self.reference(0)
         self.sim.reset_masked(
@@ -133,10 +137,7 @@ class PairedMotionEnv:
         self.clip_ids = clip_ids.to(self.device, torch.long)
         self.clip_time = torch.zeros(self.num_worlds, device=self.device) if times_s is None else times_s.to(self.device)
         self.episode_steps.zero_()
-        self._reference.clear()
-        ref = self.reference(0)
-        everything = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device)
-        self.sim.reset_masked(everything, ref.root_pos_w, ref.root_quat_w, ref.joint_angles, ref.body_lin_vel_w[:, :, 0], ref.body_ang_vel_w[:, :, 0], ref.joint_velocities)
+        self._place_at_reference(torch.ones(self.num_worlds, dtype=torch.bool, device=self.device))
         return self.observations()
 
     # ------------------------------------------------------------------------------------------
