@@ -164,3 +164,25 @@ def test_bad_tracker_inputs_give_clear_errors(tmp_path):
     torch.save({"actor_state_dict": {}, "infos": {"format": "something-else"}}, tmp_path / "foreign.pt")
     with pytest.raises(ValueError, match="not a PhysReaction tracker checkpoint"):
         load_policy(tmp_path / "foreign.pt", None, torch.device("cpu"))
+
+
+def test_tracking_metrics_follow_phc_definitions():
+    from reaction.metrics.tracking import tracking_metrics
+
+    T, N = 5, 2
+    ref = torch.zeros(T, N, NUM_BODIES, 3)
+    ref[..., 2] = torch.linspace(0.0, 1.5, NUM_BODIES)
+    sim = ref.clone()
+    sim[:, 0, :, 0] += 0.03  # sequence 0: every body 3 cm off, always (root-relative error zero)
+    sim[3, 1, :, 0] += 0.6  # sequence 1: one frame 60 cm off -> fails (mean distance > 0.5 m)
+    valid = torch.ones(T, N, dtype=torch.bool)
+    metrics = tracking_metrics(sim, ref, valid)
+    assert metrics["success"].tolist() == [True, False]
+    assert metrics["g_mpjpe_mm"][0].item() == pytest.approx(30.0, rel=1e-4)
+    assert metrics["mpjpe_mm"][0].item() == pytest.approx(0.0, abs=1e-3)
+    assert metrics["velocity_error_mm"][0].item() == pytest.approx(0.0, abs=1e-3)
+    # Sequence 1 jumps 0.6 m out and back: velocity error 600 mm in 2 of 4 frame pairs.
+    assert metrics["velocity_error_mm"][1].item() == pytest.approx(300.0, rel=1e-4)
+    # Frames past a sequence's end do not count.
+    valid[3:, 1] = False
+    assert tracking_metrics(sim, ref, valid)["success"].tolist() == [True, True]
