@@ -125,12 +125,9 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     resumed.ppo.num_steps_per_env = 4
     resumed.ppo.hidden_dims = (32, 32)
     assert run_train_tracker(resumed) == 0
-    from tools.tracker import _check_compatible
-
-    other = TrainTrackerArgs()
-    saved = torch.load(tmp_path / "run" / "tracker.pt", weights_only=True)
+    other = TrainTrackerArgs(num_envs=4, max_iterations=1, log_dir=tmp_path / "run3", resume=tmp_path / "run" / "model_final.pt")
     with pytest.raises(ValueError, match="another ppo config"):
-        _check_compatible(saved["infos"], other, tmp_path / "run" / "tracker.pt")
+        run_train_tracker(other)
     result = run_eval_tracker(EvalTrackerArgs(checkpoint=tmp_path / "run" / "tracker.pt", builtin=True))
     assert result["clips"] == 4 and 0.0 <= result["success_rate"] <= 1.0 and result["g_mpjpe_mm"] > 0
 

@@ -136,15 +136,12 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
     clips = load_clips(args.motions, args.builtin)
     log_dir = str(args.log_dir) if rank == 0 else None
     if args.resume is not None:
-        # Resume with the checkpoint's own configs, so that nothing silently changes.
-        infos = torch.load(args.resume, map_location="cpu", weights_only=True).get("infos")
-        if infos and infos.get("format") == CHECKPOINT_FORMAT:
-            task = TrackingTaskConfig.from_dict(dataclasses.asdict(args.task) | infos["task"])
-            args = dataclasses.replace(args, task=task, ppo=_ppo_from(infos["ppo"]))
+        # A resumed run must be the same experiment: refuse a checkpoint of another config.
+        if not args.resume.is_file():
+            raise FileNotFoundError(f"{args.resume}: no such checkpoint")
+        _check_compatible(torch.load(args.resume, map_location="cpu", weights_only=True).get("infos"), args, args.resume)
     runner, env = _make_runner(args, clips, log_dir)
     if args.resume is not None:
-        infos = torch.load(args.resume, map_location="cpu", weights_only=True).get("infos")
-        _check_compatible(infos, args, args.resume)
         runner.load(str(args.resume), map_location=str(env.device))
         print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")
     start = time.perf_counter()
