@@ -30,6 +30,7 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=8192)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--device", default="cuda")
+    parser.add_argument("--skip-eval", action="store_true")
     args = parser.parse_args()
     train_clips = tuple(args.clips / f"60_{p}.npz" for p in TRAIN_PAIRS)
     held_out = tuple(args.clips / f"60_{p}.npz" for p in HELD_OUT_PAIRS)
@@ -44,7 +45,7 @@ def main() -> None:
         run_train_tracker(train)
         for name in ("tracker.pt", "train_summary.json", "scalars.jsonl", "train_config.json"):
             shutil.copy(RUN / name, args.out / (f"{args.phase}_{name}" if name != "tracker.pt" else name))
-    if args.phase in ("train", "resume", "eval"):
+    if args.phase == "eval" or not args.skip_eval:
         checkpoint = RUN / "tracker.pt"
         results = {
             "train": run_eval_tracker(EvalTrackerArgs(checkpoint=checkpoint, motions=train_clips, builtin=True, device=args.device)),
