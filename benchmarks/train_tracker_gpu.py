@@ -6,6 +6,10 @@
 Trains on salsa pairs 01-07 plus the built-in interactions; evaluates on those and on the
 held-out pairs 10 and 11. Logs and the resumable checkpoint stay in /tmp/tracker_run (they are
 too large to bring back); the actor-only tracker.pt, summaries and scalar logs go to --out.
+
+The GPU kit of ../shared/gpu/pack lacks ``pyvers``, which tensordict needs: carry a copy of it
+(e.g. ``cp -r $(python -c 'import pyvers,os;print(os.path.dirname(pyvers.__file__))') outputs/pykit/``)
+and add ``$PWD/outputs/pykit`` to PYTHONPATH.
 """
 
 from __future__ import annotations
