@@ -13,6 +13,9 @@ Deviations from the project's tracker spec, and why:
   joint to the T-pose and ends each episode within a few steps; the residual form starts from
   plain reference PD and learns balance corrections, which fits our short GPU budgets. The
   applied PD targets (what demonstrations record) are absolute joint angles either way.
+- Power penalty weight -0.0001 instead of -0.0005: early exploration draws ~1.5 kW per humanoid
+  (measured on an H100 run), so -0.0005 made the per-step reward negative (-0.75 power vs at most
+  +1 tracking) and an early termination the better deal for PPO.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ class TrackingRewardConfig:
     linear_velocity_k: float = 0.1
     angular_velocity_weight: float = 0.1
     angular_velocity_k: float = 0.1
-    power_weight: float = -0.0005
+    power_weight: float = -0.0001
 
 
 @dataclass(frozen=True)
