@@ -62,6 +62,8 @@ class SimConfig:
     physics_hz / control_hz: solver rate and PD-target rate; their ratio is the decimation.
     partner_offset_m: reactor root placement relative to the actor at rest, world frame.
     check_inputs: validate tensors handed to step/reset (NaN checks cost one host sync each).
+    seed: for the callers' randomness (initial states, noise); the physics itself draws none, and
+        on the CPU device a replay from the same reset and targets is bit-exact.
     """
 
     num_worlds: int = 2
