@@ -71,6 +71,11 @@ def test_render_writes_requested_size_and_real_content(tmp_path, clip):
     gif = render_motion(clip.body_pos_w[:, :20], clip.body_quat_w[:, :20], clip.fps, "t", tmp_path / "a.gif", (160, 90))
     with Image.open(gif) as animation:
         assert animation.size == (160, 90) and animation.n_frames == 20
+    mp4 = render_motion(clip.body_pos_w[:, :12], clip.body_quat_w[:, :12], clip.fps, "t", tmp_path / "a.mp4", (160, 96))
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(mp4, memtest=False)
+    assert len(frames) == 12 and frames[0].shape == (96, 160, 3) and frames[0].std() > 1.0
     with pytest.raises(ValueError, match="unsupported"):
         render_motion(clip.body_pos_w, clip.body_quat_w, clip.fps, "t", tmp_path / "x.bmp")
 

@@ -240,7 +240,7 @@ def render_motion(body_pos_w: np.ndarray, body_quat_w: np.ndarray, fps: float, t
         try:
             import imageio.v2 as imageio
         except ImportError:
-            raise RuntimeError("MP4 output needs imageio with ffmpeg: pip install 'imageio[ffmpeg]' (or write .gif)") from None
+            raise RuntimeError("MP4 output needs imageio and imageio-ffmpeg: pip install imageio imageio-ffmpeg (or write .gif)") from None
         images, frame_rate = animation_frames(body_pos_w, body_quat_w, fps, title, size or (640, 360))
         with atomic_path(out) as tmp:
             imageio.mimwrite(tmp, [np.asarray(im) for im in images], fps=frame_rate, format="FFMPEG", codec="libx264")
