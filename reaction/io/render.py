@@ -214,11 +214,26 @@ def contact_sheet(
     return sheet
 
 
-def animation_frames(body_pos_w, body_quat_w, fps, title, size=(640, 360), view: View = View("three-quarter", 35.0, 15.0), max_frames: int = 150):
-    framing = frame_scene(body_pos_w, view, size)
+def animation_frames(
+    body_pos_w: np.ndarray,
+    body_quat_w: np.ndarray,
+    fps: float,
+    title: str,
+    size: tuple[int, int] = (640, 360),
+    views: tuple[View, ...] = DEFAULT_VIEWS[:2],
+    max_frames: int = 150,
+) -> tuple[list[Image.Image], float]:
+    """Frames of an animation with the views side by side, and their frame rate."""
+    cell = (size[0] // len(views), size[1])
+    framings = [frame_scene(body_pos_w, view, cell) for view in views]
     stride = max(1, int(math.ceil(body_pos_w.shape[1] / max_frames)))
-    indices = range(0, body_pos_w.shape[1], stride)
-    images = [draw_frame(body_pos_w[:, t], body_quat_w[:, t], view, size, framing, label=f"{title}  t={t / fps:.2f}s") for t in indices]
+    images = []
+    for t in range(0, body_pos_w.shape[1], stride):
+        image = Image.new("RGB", size, BACKGROUND)
+        for column, (view, framing) in enumerate(zip(views, framings)):
+            label = f"{title}  t={t / fps:.2f}s" if column == 0 else view.name
+            image.paste(draw_frame(body_pos_w[:, t], body_quat_w[:, t], view, cell, framing, label=label), (column * cell[0], 0))
+        images.append(image)
     return images, fps / stride
 
 
