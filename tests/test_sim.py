@@ -158,3 +158,22 @@ def test_recorded_rollout_is_a_clip_with_the_simulated_body_poses(sim):
     simulated = torch.stack(poses, dim=2)  # (W, H, T, 24, 7)
     for world, clip in enumerate(clips):
         assert np.allclose(clip.body_pos_w, simulated[world, ..., :3].numpy(), atol=1e-5)
+
+
+def test_mujoco_c_backend_runs_one_pair_standing_touching_and_replayable():
+    sim = PairedSimulation(SimConfig(num_worlds=1, cpu_solver="mujoco", partner_offset_m=(0.0, 1.70, 0.0)))
+    touched = 0
+    for _ in range(30):
+        sim.step()
+        touched = max(touched, int(sim.partner_contacts_per_world.max()))
+    assert touched > 0 and (sim.body_pos_w[..., 0, 2] > 0.8).all()
+    assert sim.joint_torque.abs().max() > 1.0  # actuator torques are mirrored from MuJoCo's data
+    trajectories = []
+    for _ in range(2):
+        sim.reset_worlds(torch.tensor([0]), **sim.default_reset_state())
+        for _ in range(5):
+            sim.step(sim.pd_target + 0.1)
+        trajectories.append(sim.body_pose_w.clone())
+    assert torch.equal(trajectories[0], trajectories[1])
+    with pytest.raises(ValueError, match="one world"):
+        SimConfig(num_worlds=2, cpu_solver="mujoco").validate()

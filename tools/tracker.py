@@ -114,7 +114,8 @@ def _torch_device(name: str) -> torch.device:
 
 def checkpoint_infos(args: TrainTrackerArgs) -> dict:
     task = dataclasses.asdict(args.task)
-    task.pop("num_worlds"), task.pop("device"), task.pop("seed")
+    for runtime_only in ("num_worlds", "device", "seed", "cpu_solver"):
+        task.pop(runtime_only)
     return {"format": CHECKPOINT_FORMAT, "task": task, "ppo": dataclasses.asdict(args.ppo)}
 
 
@@ -239,7 +240,11 @@ def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str
     infos = saved.get("infos") or {}
     if not infos:
         raise FileNotFoundError(f"{checkpoint}: no such checkpoint (or not a tracker checkpoint)")
-    task = TrackingTaskConfig.from_dict(infos["task"], num_worlds=len(clips), device=device_name, random_start=False, hard_motion_sampling=False)
+    # One pair on the CPU runs on MuJoCo's C library, an order of magnitude faster than Warp's CPU kernels.
+    cpu_solver = "mujoco" if device.type == "cpu" and len(clips) == 1 else "warp"
+    task = TrackingTaskConfig.from_dict(
+        infos["task"], num_worlds=len(clips), device=device_name, random_start=False, hard_motion_sampling=False, cpu_solver=cpu_solver
+    )
     env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(clips, device=device))
     vec_env = PairedTrackingVecEnv(env)
     actor, _ = load_policy(checkpoint, vec_env.get_observations(), device)

@@ -56,6 +56,7 @@ class TrackingTaskConfig:
     residual_actions: bool = True
     action_scale: float = 0.5
     seed: int = 0
+    cpu_solver: str = "warp"  # "mujoco": MuJoCo's C library for a single world on the CPU
 
     @classmethod
     def from_dict(cls, values: dict, **overrides) -> TrackingTaskConfig:
@@ -95,7 +96,7 @@ def make_tracking_env_config(task: TrackingTaskConfig = TrackingTaskConfig()) ->
         TerminationTerm("far_from_reference", lambda env: terms.far_from_reference(env.body_pos_w, reference_now(env).body_pos_w, task.termination_distance_m)),
     ]
     return EnvConfig(
-        sim=SimConfig(num_worlds=task.num_worlds, device=task.device, check_inputs=False, seed=task.seed),
+        sim=SimConfig(num_worlds=task.num_worlds, device=task.device, check_inputs=False, seed=task.seed, cpu_solver=task.cpu_solver),
         observations={"policy": [policy_observation]},
         rewards=rewards,
         terminations=terminations,
