@@ -28,6 +28,8 @@ class BenchSimArgs:
     physics_hz: float = 120.0
     control_hz: float = 30.0
     cuda_graph: bool = True
+    cpu_solver: str = "warp"
+    """on the CPU: warp (MuJoCo-Warp kernels, any worlds) or mujoco (MuJoCo's C library, 1 world)"""
 
 
 def _synchronize(device) -> None:
@@ -44,6 +46,7 @@ def run_bench_sim(args: BenchSimArgs) -> dict:
         control_hz=args.control_hz,
         use_cuda_graph=args.cuda_graph,
         check_inputs=False,
+        cpu_solver=args.cpu_solver,
     )
     build_start = time.perf_counter()
     sim = PairedSimulation(config)
@@ -84,6 +87,7 @@ def run_bench_sim(args: BenchSimArgs) -> dict:
         "substeps": config.decimation,
         "simulated_seconds": control_steps * config.control_dt,
         "cuda_graph": sim.graph is not None,
+        "cpu_solver": config.cpu_solver if not sim.device.is_cuda else None,
         "build_seconds": build_s,
         "pair_steps_per_s": pair_steps_per_s,
         "humanoid_steps_per_s": 2 * pair_steps_per_s,
