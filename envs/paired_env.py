@@ -154,7 +154,8 @@ class PairedMotionEnv:
         self.sim.step(targets)
         self.clip_time = self.clip_time + self.dt
         self.episode_steps += 1
-        self._reference.clear()
+        # The old "one step ahead" reference is the new "now": keep it instead of querying again.
+        self._reference = {offset - 1: state for offset, state in self._reference.items() if offset >= 1}
 
         log: dict[str, torch.Tensor] = {}
         reward = torch.zeros(self.num_worlds, HUMANOIDS_PER_WORLD, device=self.device)

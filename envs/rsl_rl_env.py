@@ -26,7 +26,7 @@ class PairedTrackingVecEnv(VecEnv):
         self.max_episode_length = env.max_episode_steps
         self.device = env.device
         self.cfg = _plain(dataclasses.asdict(env.config.sim))
-        self._obs = self._flatten_obs(env.observations())
+        self._obs = self.flatten_observations(env.observations())
 
     @property
     def episode_length_buf(self) -> torch.Tensor:
@@ -36,7 +36,7 @@ class PairedTrackingVecEnv(VecEnv):
     def episode_length_buf(self, value: torch.Tensor) -> None:
         self.env.episode_steps = value.view(-1, HUMANOIDS_PER_WORLD)[:, 0].clone()
 
-    def _flatten_obs(self, groups: dict[str, torch.Tensor]) -> TensorDict:
+    def flatten_observations(self, groups: dict[str, torch.Tensor]) -> TensorDict:
         return TensorDict({k: v.reshape(self.num_envs, -1) for k, v in groups.items()}, batch_size=[self.num_envs], device=self.device)
 
     def get_observations(self) -> TensorDict:
@@ -44,7 +44,7 @@ class PairedTrackingVecEnv(VecEnv):
 
     def step(self, actions: torch.Tensor):
         obs, reward, world_done, time_out, log = self.env.step(actions.view(self.env.num_worlds, HUMANOIDS_PER_WORLD, -1))
-        self._obs = self._flatten_obs(obs)
+        self._obs = self.flatten_observations(obs)
         dones = world_done.repeat_interleave(HUMANOIDS_PER_WORLD)
         extras = {"time_outs": time_out.reshape(-1), "log": log}
         return self._obs, reward.reshape(-1), dones, extras

@@ -8,6 +8,8 @@ import lzma
 import numpy as np
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from motion_fixtures import amass_npz, chi3d_smplx_json, humanoid_bvh, interhuman_root, smooth_motion
 
 from reaction.humanoid import NUM_DOFS, HumanoidKinematics
@@ -119,11 +121,6 @@ def test_unknown_joint_set_and_partner_mismatch_are_reported(tmp_path):
     second = humanoid_bvh(tmp_path / "61_01.bvh", frames=10)
     with pytest.raises(MotionDataError, match="different lengths"):
         convert_bvh_group([first, second])
-
-
-hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

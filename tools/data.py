@@ -60,7 +60,7 @@ def pair_bvh_files(paths: list[Path]) -> list[list[Path]]:
     groups: dict[str, list[Path]] = {}
     for path in sorted(paths):
         stem = path.name.split(".")[0]
-        subject, _, take = stem.partition("_")
+        _, _, take = stem.partition("_")
         groups.setdefault(take or stem, []).append(path)
     return [groups[k] for k in sorted(groups)]
 
@@ -70,22 +70,22 @@ def run_convert(args: ConvertArgs) -> int:
 
     from tqdm import tqdm
 
-    from reaction.motion.loaders import amass, bvh_pairs, chi3d, interhuman
+    from reaction.motion.loaders import amass, chi3d, interhuman
 
     retarget = replace(args.retarget, device=args.device)
     args.output.mkdir(parents=True, exist_ok=True)
     jobs: list[tuple[str, object]] = []
     if args.format == "bvh":
-        files = [p for p in _expand(args.inputs, (".bvh", ".xz", ".gz"))]
+        files = [p for p in _expand(args.inputs) if p.name.endswith((".bvh", ".bvh.xz", ".bvh.gz"))]
         groups = [[p] for p in files] if args.single else pair_bvh_files(files)
-        jobs = [(g[0].name.split(".")[0], lambda g=g: bvh_pairs.convert_bvh_group(g, family=args.skeleton, retarget=retarget)) for g in groups]
+        jobs = [(g[0].name.split(".")[0], lambda g=g: _bvh_job(g, args.skeleton, retarget)) for g in groups]
     elif args.format == "interhuman":
         for root in args.inputs:
             for clip_id in interhuman.interhuman_ids(root, args.split):
                 jobs.append((clip_id, lambda root=root, clip_id=clip_id: _with_error_report(*interhuman.load_interhuman_processed(root, clip_id, retarget))))
     else:
         loader = {"amass": amass.load_amass, "interhuman-raw": interhuman.load_interhuman_raw, "chi3d": chi3d.load_chi3d_smplx, "chi3d-joints": lambda p: chi3d.load_chi3d_joints(p, retarget=retarget)}[args.format]
-        for path in _expand(args.inputs, (".npz", ".pkl", ".json")):
+        for path in (p for p in _expand(args.inputs) if p.suffix in (".npz", ".pkl", ".json")):
             jobs.append((path.stem, lambda path=path: (loader(path), None)))
     if not jobs:
         raise MotionDataError(", ".join(map(str, args.inputs)), f"no {args.format} inputs found")
@@ -102,7 +102,7 @@ def run_convert(args: ConvertArgs) -> int:
         out = clip.save(args.output / f"{clip.name}.npz")
         entry = {"name": clip.name, "file": str(out), "frames": clip.num_frames, "persons": clip.num_persons}
         if quality is not None:
-            entry.update(quality.summary() if hasattr(quality, "summary") else quality)
+            entry.update(quality)
             tqdm.write(f"{clip.name}: mean {entry['mean_error_mm']:.1f} mm, max {entry['max_error_mm']:.1f} mm")
         report.append(entry)
     converted = [r for r in report if "error" not in r]
@@ -116,17 +116,25 @@ def run_convert(args: ConvertArgs) -> int:
     return 1 if failures and not converted else 0
 
 
+def _bvh_job(group, skeleton, retarget):
+    from reaction.motion.loaders import bvh_pairs
+
+    clip, report = bvh_pairs.convert_bvh_group(group, family=skeleton, retarget=retarget)
+    return clip, report.summary()
+
+
 def _with_error_report(clip, joint_error_m):
     error_mm = joint_error_m * 1000.0
     return clip, {"mean_error_mm": float(error_mm.mean()), "max_error_mm": float(error_mm.max())}
 
 
-def _expand(inputs, suffixes) -> list[Path]:
+def _expand(inputs) -> list[Path]:
+    """Files named directly, plus the files inside named folders (not recursive)."""
     files = []
     for item in inputs:
         path = Path(item)
         if path.is_dir():
-            files.extend(sorted(p for p in path.iterdir() if p.is_file() and p.suffix in suffixes))
+            files.extend(sorted(p for p in path.iterdir() if p.is_file()))
         elif path.exists():
             files.append(path)
         else:

@@ -119,10 +119,8 @@ def checkpoint_infos(args: TrainTrackerArgs) -> dict:
     return {"format": CHECKPOINT_FORMAT, "task": task, "ppo": dataclasses.asdict(args.ppo)}
 
 
-def _check_compatible(infos: dict | None, args: TrainTrackerArgs, path: Path) -> None:
+def _check_compatible(infos: dict, args: TrainTrackerArgs, path: Path) -> None:
     expected = checkpoint_infos(args)
-    if not infos or infos.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a PhysReaction tracker checkpoint (format {None if not infos else infos.get('format')!r})")
     for key in ("task", "ppo"):
         saved = json.loads(json.dumps(infos[key]))
         wanted = json.loads(json.dumps(expected[key]))
@@ -138,9 +136,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
     log_dir = str(args.log_dir) if rank == 0 else None
     if args.resume is not None:
         # A resumed run must be the same experiment: refuse a checkpoint of another config.
-        if not args.resume.is_file():
-            raise FileNotFoundError(f"{args.resume}: no such checkpoint")
-        _check_compatible(torch.load(args.resume, map_location="cpu", weights_only=True).get("infos"), args, args.resume)
+        _check_compatible(read_checkpoint(args.resume)["infos"], args, args.resume)
     runner, env = _make_runner(args, clips, log_dir)
     if args.resume is not None:
         runner.load(str(args.resume), map_location=str(env.device))
@@ -196,26 +192,35 @@ def _ppo_from(values: dict) -> PpoConfig:
 
 
 # ----------------------------------------------------------------------------------------------
-def load_policy(checkpoint: Path, example_obs, device: torch.device):
-    """The trained actor (deterministic) and the checkpoint's task/PPO configs."""
+def read_checkpoint(path: Path) -> dict:
+    """A tracker checkpoint (training or actor-only export), checked to be one of ours."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    saved = torch.load(path, map_location="cpu", weights_only=True)
+    infos = saved.get("infos") if isinstance(saved, dict) else None
+    if not infos or infos.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a PhysReaction tracker checkpoint (format {None if not infos else infos.get('format')!r})")
+    return saved
+
+
+def build_actor(saved: dict, example_obs, device: torch.device, source: Path):
+    """The trained actor (deterministic outputs) of a checkpoint read by read_checkpoint."""
     from rsl_rl.models import MLPModel
 
-    if not checkpoint.is_file():
-        raise FileNotFoundError(f"{checkpoint}: no such checkpoint")
-    saved = torch.load(checkpoint, map_location=device, weights_only=True)
-    infos = saved.get("infos") or {}
-    if infos.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{checkpoint}: not a PhysReaction tracker checkpoint")
-    ppo = _ppo_from(infos["ppo"])
-    train_cfg = rsl_rl_train_config(ppo)
+    train_cfg = rsl_rl_train_config(_ppo_from(saved["infos"]["ppo"]))
     actor_cfg = {k: v for k, v in train_cfg["actor"].items() if k != "class_name"}
     actor = MLPModel(example_obs, train_cfg["obs_groups"], "actor", 69, **actor_cfg).to(device)
     try:
         actor.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in saved["actor_state_dict"].items()})
     except RuntimeError as error:
-        raise ValueError(f"{checkpoint}: the actor does not fit this observation layout ({str(error).splitlines()[0]})") from None
-    actor.eval()
-    return actor, infos
+        raise ValueError(f"{source}: the actor does not fit this observation layout ({str(error).splitlines()[0]})") from None
+    return actor.eval()
+
+
+def load_policy(checkpoint: Path, example_obs, device: torch.device):
+    """The trained actor and the checkpoint's infos (task and PPO configs)."""
+    saved = read_checkpoint(checkpoint)
+    return build_actor(saved, example_obs, device, checkpoint), saved["infos"]
 
 
 @dataclass
@@ -236,18 +241,15 @@ def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str
     from reaction.sim.recorder import RolloutRecorder
 
     device = _torch_device(device_name)
-    saved = torch.load(checkpoint, map_location="cpu", weights_only=True) if checkpoint.is_file() else {}
-    infos = saved.get("infos") or {}
-    if not infos:
-        raise FileNotFoundError(f"{checkpoint}: no such checkpoint (or not a tracker checkpoint)")
+    saved = read_checkpoint(checkpoint)
     # One pair on the CPU runs on MuJoCo's C library, an order of magnitude faster than Warp's CPU kernels.
     cpu_solver = "mujoco" if device.type == "cpu" and len(clips) == 1 else "warp"
     task = TrackingTaskConfig.from_dict(
-        infos["task"], num_worlds=len(clips), device=device_name, random_start=False, hard_motion_sampling=False, cpu_solver=cpu_solver
+        saved["infos"]["task"], num_worlds=len(clips), device=device_name, random_start=False, hard_motion_sampling=False, cpu_solver=cpu_solver
     )
     env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(clips, device=device))
     vec_env = PairedTrackingVecEnv(env)
-    actor, _ = load_policy(checkpoint, vec_env.get_observations(), device)
+    actor = build_actor(saved, vec_env.get_observations(), device, checkpoint)
 
     frames = torch.as_tensor([c.num_frames for c in clips], device=device)
     steps = int(frames.max()) - 1
@@ -259,7 +261,7 @@ def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str
     start = time.perf_counter()
     with torch.inference_mode():
         for t in range(1, steps + 1):
-            actions = actor(vec_env._flatten_obs(obs)).view(len(clips), 2, -1)
+            actions = actor(vec_env.flatten_observations(obs)).view(len(clips), 2, -1)
             obs, *_ = env.step(actions, auto_reset=False)
             recorder.record()
             ref_pos[t] = env.reference(0).body_pos_w

@@ -65,7 +65,7 @@ class SimConfig:
     seed: for the callers' randomness (initial states, noise); the physics itself draws none, and
         on the CPU device a replay from the same reset and targets is bit-exact.
     cpu_solver: on the CPU, "warp" runs MuJoCo-Warp's kernels on the Warp CPU device (any number
-        of worlds); "mujoco" runs MuJoCo's C library instead: one world only, about 15x faster,
+        of worlds); "mujoco" runs MuJoCo's C library instead: one world only, about 10x faster,
         for single-pair demos and online synthesis.
     """
 
@@ -411,10 +411,11 @@ class PairedSimulation:
             # Clear MuJoCo's warm start and applied forces of these worlds so the reset is exact.
             self.solver.reset(self.state_0, world_mask=self._world_mask, flags=self._newton.StateFlags.NONE)
             self._newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._humanoid_mask)
-        keep = ~world_mask.reshape(self.num_worlds, 1, 1, 1)
-        self.partner_force_w.mul_(keep)
-        self.ground_force_w.mul_(keep)
-        self.partner_contacts_per_world.mul_(~world_mask)
+        # masked_fill, not a multiply: a diverged world's NaN forces must be cleared too.
+        reset_rows = world_mask.reshape(self.num_worlds, 1, 1, 1)
+        self.partner_force_w.masked_fill_(reset_rows, 0.0)
+        self.ground_force_w.masked_fill_(reset_rows, 0.0)
+        self.partner_contacts_per_world.masked_fill_(world_mask, 0)
 
     # ----------------------------------------------------------------------------------------
     # Input checks: shapes are free; NaN checks sync with the host, so they can be switched off.
