@@ -37,7 +37,7 @@ from reaction.motion.errors import MotionDataError
 
 FORMAT_VERSION = 1
 CANONICAL_FPS = 30.0
-FOOT_BODIES = tuple(sk.body_index(n) for n in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe"))
+FOOT_BODIES = tuple(sk.body_index(n) for n in sk.FEET_BODY_NAMES)  # L_Ankle, L_Toe, R_Ankle, R_Toe
 # Body-origin heights (m) under which ankle / toe may touch the ground (rest: 0.072 / 0.016).
 FOOT_CONTACT_HEIGHT_M = (0.10, 0.05, 0.10, 0.05)
 FOOT_CONTACT_SPEED_M_S = 0.35

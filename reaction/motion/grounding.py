@@ -9,8 +9,6 @@ from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.humanoid.mjcf import HumanoidConfig
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 
-FOOT_BODIES = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
-
 
 def ground_offset(body_pos_w: torch.Tensor, humanoid: HumanoidConfig = HumanoidConfig(), percentile: float = 5.0) -> float:
     """Height (m) to subtract so that the feet stand on z = 0.
@@ -22,7 +20,7 @@ def ground_offset(body_pos_w: torch.Tensor, humanoid: HumanoidConfig = HumanoidC
     toe = sk.body_index("L_Toe")
     toe_geom = sk.GEOMETRY[toe]
     sole_z = rest[toe, 2] + (toe_geom.center[2] - toe_geom.half_extents[2]) * humanoid.body_scale
-    feet = [sk.body_index(n) for n in FOOT_BODIES]
+    feet = [sk.body_index(n) for n in sk.FEET_BODY_NAMES]
     height_above_sole = (rest[feet, 2] - sole_z).to(body_pos_w.dtype)
     lowest = (body_pos_w[..., feet, 2] - height_above_sole).amin(-1)
     return float(torch.quantile(lowest.reshape(-1).double(), percentile / 100.0))

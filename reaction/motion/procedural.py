@@ -168,7 +168,7 @@ def _integrate_root(person: Person) -> tuple[np.ndarray, np.ndarray]:
     angles = torch.from_numpy(person.angles)
     body_pos, body_quat = _FK.forward(torch.zeros(frames, 3, dtype=torch.float64), heading_q, angles)
     corners = {}
-    for name in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe"):
+    for name in sk.FEET_BODY_NAMES:
         b = sk.body_index(name)
         geom = sk.GEOMETRY[b]
         signs = torch.tensor([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=torch.float64)
