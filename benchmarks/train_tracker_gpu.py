@@ -2,10 +2,13 @@
 
     python benchmarks/train_tracker_gpu.py train --clips outputs/salsa_clips --minutes 5 --out $OUT
     python benchmarks/train_tracker_gpu.py resume --clips outputs/salsa_clips --minutes 6 --out $OUT
+    python benchmarks/train_tracker_gpu.py snapshot --clips outputs/salsa_clips --out $OUT
 
 Trains on salsa pairs 01-07 plus the built-in interactions; evaluates on those and on the
-held-out pairs 10 and 11. Logs and the resumable checkpoint stay in /tmp/tracker_run (they are
+held-out pairs 10 and 11. Logs and the resumable checkpoints stay in /tmp/tracker_run (they are
 too large to bring back); the actor-only tracker.pt, summaries and scalar logs go to --out.
+``snapshot`` exports the newest periodic checkpoint of a run still in progress (start the
+training under ``setsid`` so that it outlives the device call, and poll it with snapshots).
 
 The GPU kit of ../shared/gpu/pack lacks ``pyvers``, which tensordict needs: carry a copy of it
 (e.g. ``cp -r $(python -c 'import pyvers,os;print(os.path.dirname(pyvers.__file__))') outputs/pykit/``)
@@ -19,19 +22,29 @@ import json
 import shutil
 from pathlib import Path
 
-from tools.tracker import EvalTrackerArgs, TrainTrackerArgs, run_eval_tracker, run_train_tracker
+from tools.tracker import EvalTrackerArgs, TrainTrackerArgs, export_tracker, run_eval_tracker, run_train_tracker
 
 RUN = Path("/tmp/tracker_run")
 TRAIN_PAIRS = ("01", "02", "03", "04", "05", "06", "07")
 HELD_OUT_PAIRS = ("10", "11")
 
 
+def newest_checkpoint(run: Path) -> Path | None:
+    """The periodic checkpoint with the highest iteration (model_<it>.pt), or model_final.pt."""
+    final = run / "model_final.pt"
+    periodic = sorted(run.glob("model_[0-9]*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+    if final.exists() and (not periodic or final.stat().st_mtime >= periodic[-1].stat().st_mtime):
+        return final
+    return periodic[-1] if periodic else None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("phase", choices=["train", "resume", "eval"])
+    parser.add_argument("phase", choices=["train", "resume", "eval", "snapshot"])
     parser.add_argument("--clips", type=Path, required=True)
     parser.add_argument("--minutes", type=float, default=5.0)
     parser.add_argument("--num-envs", type=int, default=8192)
+    parser.add_argument("--save-interval", type=int, default=50, help="iterations between full checkpoints (about 28 MB each)")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--device", default="cuda")
     parser.add_argument("--skip-eval", action="store_true")
@@ -39,13 +52,22 @@ def main() -> None:
     train_clips = tuple(args.clips / f"60_{p}.npz" for p in TRAIN_PAIRS)
     held_out = tuple(args.clips / f"60_{p}.npz" for p in HELD_OUT_PAIRS)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.phase == "snapshot":
+        checkpoint = newest_checkpoint(RUN)
+        if checkpoint is None:
+            raise SystemExit(f"{RUN}: no checkpoint yet")
+        export_tracker(checkpoint, args.out / "tracker.pt")
+        if (RUN / "scalars.jsonl").exists():
+            shutil.copy(RUN / "scalars.jsonl", args.out / "snapshot_scalars.jsonl")
+        print(f"snapshot of {checkpoint}")
+        return
     if args.phase in ("train", "resume"):
-        resume = RUN / "model_final.pt" if args.phase == "resume" and (RUN / "model_final.pt").exists() else None
+        resume = newest_checkpoint(RUN) if args.phase == "resume" else None
         train = TrainTrackerArgs(
             motions=train_clips, builtin=True, num_envs=args.num_envs, max_iterations=100_000, device=args.device,
             max_minutes=args.minutes, resume=resume, log_dir=RUN,
         )  # fmt: skip
-        train.ppo.save_interval = 100_000  # only the final checkpoint: the full ones are large
+        train.ppo.save_interval = args.save_interval
         run_train_tracker(train)
         for name in ("tracker.pt", "train_summary.json", "scalars.jsonl", "train_config.json"):
             shutil.copy(RUN / name, args.out / (f"{args.phase}_{name}" if name != "tracker.pt" else name))

@@ -124,6 +124,7 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     resumed = TrainTrackerArgs(num_envs=4, max_iterations=1, log_dir=tmp_path / "run2", resume=tmp_path / "run" / "model_final.pt")
     resumed.ppo.num_steps_per_env = 4
     resumed.ppo.hidden_dims = (32, 32)
+    resumed.ppo.save_interval = 7  # how often to save is not part of the experiment
     assert run_train_tracker(resumed) == 0
     other = TrainTrackerArgs(num_envs=4, max_iterations=1, log_dir=tmp_path / "run3", resume=tmp_path / "run" / "model_final.pt")
     with pytest.raises(ValueError, match="another ppo config"):
@@ -183,3 +184,23 @@ def test_tracking_metrics_follow_phc_definitions():
     # Frames past a sequence's end do not count.
     valid[3:, 1] = False
     assert tracking_metrics(sim, ref, valid)["success"].tolist() == [True, True]
+
+
+def test_two_rank_training_on_the_cpu_saves_one_checkpoint_that_evaluates(tmp_path):
+    """torchrun with two CPU ranks (gloo): both build their own simulation, rank 0 alone logs and saves."""
+    import json
+    import subprocess
+    import sys
+
+    from tools.tracker import EvalTrackerArgs, run_eval_tracker
+
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", "-m", "tools.cli",
+               "train", "tracker", "--num-envs", "4", "--max-iterations", "2", "--device", "cpu", "--log-dir", str(tmp_path / "run"),
+               "--ppo.num-steps-per-env", "4", "--ppo.hidden-dims", "32", "32"]  # fmt: skip
+    finished = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert finished.returncode == 0, finished.stderr[-3000:]
+    summary = json.loads((tmp_path / "run" / "train_summary.json").read_text())
+    assert summary["world_size"] == 2 and summary["env_steps"] == 2 * 2 * 4 * 4  # ranks x iterations x steps x envs
+    assert len(list((tmp_path / "run").glob("events.out.tfevents.*"))) == 1  # one writer: rank 0
+    result = run_eval_tracker(EvalTrackerArgs(checkpoint=tmp_path / "run" / "tracker.pt", builtin=True))
+    assert result["clips"] == 4 and result["g_mpjpe_mm"] > 0

@@ -24,6 +24,7 @@ from tasks.tracking.config import PpoConfig, TrackingTaskConfig, make_tracking_e
 
 CHECKPOINT_FORMAT = "physreaction-tracker-1"
 OBSERVATION_HORIZON_STEPS = 2  # the goal observation reads the reference one step ahead
+RUNTIME_ONLY_PPO_KEYS = ("save_interval",)
 
 
 @dataclass
@@ -87,6 +88,17 @@ def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: 
     class AtomicRunner(OnPolicyRunner):
         """rsl-rl's runner, saving checkpoints atomically and with our configs in ``infos``."""
 
+        def _configure_multi_gpu(self) -> None:
+            world_size = int(os.getenv("WORLD_SIZE", "1"))
+            if world_size == 1 or str(self.device) != "cpu":
+                super()._configure_multi_gpu()
+                return
+            # rsl-rl initialises NCCL only; on the CPU (tests, debugging) the same collectives run on gloo.
+            self.gpu_world_size, self.is_distributed = world_size, True
+            self.gpu_global_rank, self.gpu_local_rank = _rank()
+            self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank, "local_rank": self.gpu_local_rank, "world_size": world_size}
+            torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank, world_size=world_size)
+
         def save(self, path: str, infos: dict | None = None) -> None:
             saved = self.alg.save()
             saved["iter"] = self.current_learning_iteration
@@ -98,8 +110,8 @@ def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: 
         raise ValueError(f"--num-envs counts humanoids and must be even (two per world), got {args.num_envs}")
     rank, local_rank = _rank()
     device = args.device
-    if int(os.getenv("WORLD_SIZE", "1")) > 1:
-        device = f"cuda:{local_rank}"  # one rank per GPU
+    if int(os.getenv("WORLD_SIZE", "1")) > 1 and device != "cpu":
+        device = f"cuda:{local_rank}"  # one rank per GPU; CPU ranks share the CPU
     task = dataclasses.replace(args.task, num_worlds=args.num_envs // 2, device=device, seed=args.seed + rank)
     library = MotionLibrary(clips, device=_torch_device(device))
     env = PairedMotionEnv(make_tracking_env_config(task), library)
@@ -124,6 +136,9 @@ def _check_compatible(infos: dict, args: TrainTrackerArgs, path: Path) -> None:
     for key in ("task", "ppo"):
         saved = json.loads(json.dumps(infos[key]))
         wanted = json.loads(json.dumps(expected[key]))
+        for runtime_only in RUNTIME_ONLY_PPO_KEYS:  # how often to save does not change the experiment
+            saved.pop(runtime_only, None)
+            wanted.pop(runtime_only, None)
         if saved != wanted:
             differences = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
             raise ValueError(f"{path}: checkpoint was trained with another {key} config (differs in: {', '.join(differences)})")
@@ -153,7 +168,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
         elapsed = time.perf_counter() - start
         if args.max_minutes is not None:
             per_iteration = elapsed / done
-            if elapsed + per_iteration * chunk > 60.0 * args.max_minutes:
+            if _any_rank(elapsed + per_iteration * chunk > 60.0 * args.max_minutes, env.device):
                 break
     elapsed = time.perf_counter() - start
     if rank == 0:
@@ -173,7 +188,19 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
         }
         atomic_write_text(Path(args.log_dir) / "train_summary.json", json.dumps(summary, indent=2) + "\n")
         print(json.dumps(summary, indent=2))
+    if torch.distributed.is_initialized():
+        torch.distributed.barrier()  # the others wait until rank 0 has written the checkpoint
+        torch.distributed.destroy_process_group()
     return 0
+
+
+def _any_rank(flag: bool, device: torch.device) -> bool:
+    """True on every rank if it is true on any: ranks must agree on when to stop, or they deadlock."""
+    if not torch.distributed.is_initialized():
+        return flag
+    value = torch.tensor([float(flag)], device=device)
+    torch.distributed.all_reduce(value, op=torch.distributed.ReduceOp.MAX)
+    return bool(value.item())
 
 
 def export_tracker(checkpoint: Path, out: Path) -> Path:
