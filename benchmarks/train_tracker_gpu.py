@@ -2,16 +2,19 @@
 
     python benchmarks/train_tracker_gpu.py train --clips outputs/salsa_clips --minutes 5 --out $OUT
     python benchmarks/train_tracker_gpu.py resume --clips outputs/salsa_clips --minutes 6 --out $OUT
+    python benchmarks/train_tracker_gpu.py resume --resume-from assets/tracker/tracker.pt ...   # a new machine
     python benchmarks/train_tracker_gpu.py snapshot --clips outputs/salsa_clips --out $OUT
 
 Trains on salsa pairs 01-07 plus the built-in interactions; evaluates on those and on the
 held-out pairs 10 and 11. Logs and the resumable checkpoints stay in /tmp/tracker_run (they are
-too large to bring back); the actor-only tracker.pt, summaries and scalar logs go to --out.
+too large to bring back); the half-precision tracker.pt (actor and critic, no optimizer: the
+file to commit and to resume from on a later machine), summaries and scalar logs go to --out.
 ``snapshot`` exports the newest periodic checkpoint of a run still in progress (start the
 training under ``setsid`` so that it outlives the device call, and poll it with snapshots).
 
-The GPU kit of ../shared/gpu/pack lacks ``pyvers``, which tensordict needs: carry a copy of it
-(e.g. ``cp -r $(python -c 'import pyvers,os;print(os.path.dirname(pyvers.__file__))') outputs/pykit/``)
+The GPU kit of ../shared/gpu/pack lacks pure-Python packages this job imports (pyvers, which
+tensordict needs, and tyro, docstring_parser, typeguard, tqdm): carry copies of them, e.g.
+``for m in pyvers tyro docstring_parser typeguard tqdm; do cp -r $(python -c "import $m,os;print(os.path.dirname($m.__file__))") outputs/pykit/; done``,
 and add ``$PWD/outputs/pykit`` to PYTHONPATH.
 """
 
@@ -46,6 +49,7 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=8192)
     parser.add_argument("--save-interval", type=int, default=50, help="iterations between full checkpoints (about 28 MB each)")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--resume-from", type=Path, help="checkpoint for `resume` (default: the newest in the run folder), e.g. assets/tracker/tracker.pt")
     parser.add_argument("--device", default="cuda")
     parser.add_argument("--skip-eval", action="store_true")
     args = parser.parse_args()
@@ -62,7 +66,9 @@ def main() -> None:
         print(f"snapshot of {checkpoint}")
         return
     if args.phase in ("train", "resume"):
-        resume = newest_checkpoint(RUN) if args.phase == "resume" else None
+        resume = (args.resume_from or newest_checkpoint(RUN)) if args.phase == "resume" else None
+        if args.phase == "resume" and resume is None:
+            raise SystemExit(f"{RUN}: no checkpoint to resume from; give --resume-from")
         train = TrainTrackerArgs(
             motions=train_clips, builtin=True, num_envs=args.num_envs, max_iterations=100_000, device=args.device,
             max_minutes=args.minutes, resume=resume, log_dir=RUN,

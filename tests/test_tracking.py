@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 
 import pytest
@@ -126,6 +128,10 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     resumed.ppo.hidden_dims = (32, 32)
     resumed.ppo.save_interval = 7  # how often to save is not part of the experiment
     assert run_train_tracker(resumed) == 0
+    # ... also from the small export that gets committed (actor and critic, no optimizer state).
+    from_export = dataclasses.replace(resumed, log_dir=tmp_path / "run4", resume=tmp_path / "run" / "tracker.pt")
+    assert run_train_tracker(from_export) == 0
+    assert json.loads((tmp_path / "run4" / "train_summary.json").read_text())["iterations_total"] == 3
     other = TrainTrackerArgs(num_envs=4, max_iterations=1, log_dir=tmp_path / "run3", resume=tmp_path / "run" / "model_final.pt")
     with pytest.raises(ValueError, match="another ppo config"):
         run_train_tracker(other)
@@ -136,7 +142,6 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     from tools.cli import main
 
     assert main(["demo", "--interaction", "high_five", "--out", str(tmp_path / "demo"), "--checkpoint", str(tmp_path / "run" / "tracker.pt")]) == 0
-    import json
 
     metrics = json.loads((tmp_path / "demo" / "metrics.json").read_text())
     assert metrics["mode"] == "tracked-simulation" and metrics["tracking"]["clips"] == 1
@@ -188,7 +193,6 @@ def test_tracking_metrics_follow_phc_definitions():
 
 def test_two_rank_training_on_the_cpu_saves_one_checkpoint_that_evaluates(tmp_path):
     """torchrun with two CPU ranks (gloo): both build their own simulation, rank 0 alone logs and saves."""
-    import json
     import subprocess
     import sys
 

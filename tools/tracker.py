@@ -152,10 +152,18 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
     if args.resume is not None:
         # A resumed run must be the same experiment: refuse a checkpoint of another config.
         _check_compatible(read_checkpoint(args.resume)["infos"], args, args.resume)
+    if args.device.startswith("cuda"):
+        # TF32 matmuls in the PPO update (Ampere and newer): the policy gradient's noise dwarfs their rounding.
+        torch.backends.cuda.matmul.allow_tf32 = True
     runner, env = _make_runner(args, clips, log_dir)
     if args.resume is not None:
-        runner.load(str(args.resume), map_location=str(env.device))
-        print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")
+        # A full training checkpoint restores the optimizer too; the committed export (actor and
+        # critic, half precision) continues with fresh Adam moments, which rebuild in a few updates.
+        full = "optimizer_state_dict" in read_checkpoint(args.resume)
+        parts = None if full else {"actor": True, "critic": True, "iteration": True}
+        runner.load(str(args.resume), load_cfg=parts, map_location=str(env.device))
+        kind = "training checkpoint" if full else "export, fresh optimizer"
+        print(f"resumed from {args.resume} ({kind}) at iteration {runner.current_learning_iteration}")
     start = time.perf_counter()
     done = 0
     # Learn in chunks so that a wall-time budget can end the run cleanly, with a checkpoint.
@@ -184,6 +192,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
             "num_envs_per_rank": args.num_envs,
             "world_size": int(os.getenv("WORLD_SIZE", "1")),
             "device": str(env.device),
+            "device_name": torch.cuda.get_device_name(env.device) if env.device.type == "cuda" else "cpu",
             "nan_resets": int(env.nan_resets),
         }
         atomic_write_text(Path(args.log_dir) / "train_summary.json", json.dumps(summary, indent=2) + "\n")
@@ -204,11 +213,18 @@ def _any_rank(flag: bool, device: torch.device) -> bool:
 
 
 def export_tracker(checkpoint: Path, out: Path) -> Path:
-    """Actor-only copy of a training checkpoint (half precision): what eval, demo and users load."""
+    """Half-precision copy of a training checkpoint without the optimizer: what eval, demo and
+    users load, and small enough to commit; ``--resume`` continues training from it."""
     saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    actor = {k: (v.half() if v.is_floating_point() else v) for k, v in saved["actor_state_dict"].items()}
+
+    def half(state: dict) -> dict:
+        # Weights lose nothing that matters in float16; the observation statistics stay float32
+        # (near-constant inputs have variances far below float16's smallest normal number).
+        return {k: (v.half() if v.is_floating_point() and "normalizer" not in k else v) for k, v in state.items()}
+
+    export = {"actor_state_dict": half(saved["actor_state_dict"]), "critic_state_dict": half(saved["critic_state_dict"])}
     with atomic_path(out) as tmp:
-        torch.save({"actor_state_dict": actor, "infos": saved["infos"], "iter": saved["iter"]}, tmp)
+        torch.save({**export, "infos": saved["infos"], "iter": saved["iter"]}, tmp)
     return out
 
 
@@ -220,7 +236,7 @@ def _ppo_from(values: dict) -> PpoConfig:
 
 # ----------------------------------------------------------------------------------------------
 def read_checkpoint(path: Path) -> dict:
-    """A tracker checkpoint (training or actor-only export), checked to be one of ours."""
+    """A tracker checkpoint (training checkpoint or half-precision export), checked to be one of ours."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such checkpoint")
     saved = torch.load(path, map_location="cpu", weights_only=True)
