@@ -47,6 +47,8 @@ class EnvConfig:
     random_start: bool = True  # RSI at a random clip time; False: every episode starts at t = 0
     hard_motion_sampling: bool = True
     hard_motion_floor: float = 0.05  # weight floor so that easy clips keep being seen
+    hard_motion_decay: float = 0.999
+    """per control step: the failure statistics forget with a time constant of ~1000 steps"""
     seed: int = 0
 
 
@@ -187,17 +189,22 @@ class PairedMotionEnv:
         # The partner of a failed humanoid did not fail: its episode is cut short, so bootstrap it.
         time_out = world_done[:, None] & ~failed
         if self.config.hard_motion_sampling:
+            # Forget old episodes: the weights follow what the policy fails at now, not the
+            # failures of its first iterations (when every clip fails).
+            self.clip_failures.mul_(self.config.hard_motion_decay)
+            self.clip_episodes.mul_(self.config.hard_motion_decay)
             self.clip_failures.index_add_(0, self.clip_ids, failed.any(-1).float())
-            self._update_sampling_weights()
+            self.library.weights = hard_motion_weights(self.clip_failures, self.clip_episodes, self.config.hard_motion_floor)
         if auto_reset:
             self.reset(world_done)
         return self.observations(), reward, world_done, time_out, log
 
-    def _update_sampling_weights(self) -> None:
-        """PHC-style hard-motion mining: sample clips in proportion to their failure rate."""
-        failure_rate = self.clip_failures / self.clip_episodes.clamp_min(1.0)
-        weights = failure_rate + self.config.hard_motion_floor
-        self.library.weights = weights / weights.sum()
-
     def observations(self) -> dict[str, torch.Tensor]:
         return {group: torch.cat([term(self) for term in terms], dim=-1) for group, terms in self.config.observations.items()}
+
+
+def hard_motion_weights(clip_failures: torch.Tensor, clip_episodes: torch.Tensor, floor: float) -> torch.Tensor:
+    """PHC-style hard-motion mining: clip sampling probabilities (C,) in proportion to each
+    clip's (recent) failure rate plus ``floor``; ``clip_failures``, ``clip_episodes`` (C,)."""
+    weights = clip_failures / clip_episodes.clamp_min(1.0) + floor
+    return weights / weights.sum()

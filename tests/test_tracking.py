@@ -46,14 +46,14 @@ def test_observation_sizes_and_heading_invariance():
 def test_reward_terms_match_hand_computed_values():
     pos, quat, lin, ang = _standing(1)
     offset = pos.clone()
-    offset[0, 3] += torch.tensor([0.1, 0.0, 0.0])  # one body 10 cm off: mean squared error 0.01 / 24
-    assert terms.body_position_reward(pos, offset, k=100.0).item() == pytest.approx(math.exp(-100 * 0.01 / 24), rel=1e-5)
+    offset[0, 3] += torch.tensor([0.1, 0.0, 0.0])  # one body 10 cm off in x: 0.01 m^2 over 3 components, 24 bodies
+    assert terms.body_position_reward(pos, offset, k=100.0).item() == pytest.approx(math.exp(-100 * 0.01 / 3 / 24), rel=1e-5)
     rotated = quat.clone()
     rotated[0, 5] = quat_from_axis_angle(torch.tensor([0.0, 0.5, 0.0]))  # one body turned 0.5 rad
     assert terms.body_rotation_reward(quat, rotated, k=10.0).item() == pytest.approx(math.exp(-10 * 0.25 / 24), rel=1e-4)
     fast = lin.clone()
-    fast[0, :, 0] = 2.0  # every body 2 m/s off: mean squared error 4
-    assert terms.velocity_reward(lin, fast, k=0.1).item() == pytest.approx(math.exp(-0.4), rel=1e-6)
+    fast[0, :, 0] = 2.0  # every body 2 m/s off in x: squared error 4 over 3 components
+    assert terms.velocity_reward(lin, fast, k=0.1).item() == pytest.approx(math.exp(-0.4 / 3), rel=1e-6)
     torque = torch.full((1, NUM_DOFS), 10.0)
     velocity = torch.full((1, NUM_DOFS), -0.5)
     assert terms.power_penalty(torque, velocity).item() == pytest.approx(69 * 5.0)
@@ -105,6 +105,21 @@ def test_nan_in_one_world_resets_that_world_only_and_is_counted(env):
     assert torch.isfinite(env.sim.body_pose_w).all()
 
 
+def test_hard_motion_sampling_favours_failing_clips_and_forgets_old_failures(env):
+    from envs.paired_env import hard_motion_weights
+
+    weights = hard_motion_weights(torch.tensor([9.0, 0.0]), torch.tensor([10.0, 10.0]), floor=0.1)
+    assert weights.tolist() == pytest.approx([1.0 / 1.1, 0.1 / 1.1])
+    env.start_clips(torch.tensor([0, 1]))
+    env.clip_failures.fill_(10.0)
+    env.clip_episodes.fill_(10.0)
+    env.step(torch.zeros(2, 2, NUM_DOFS))  # from the reference state nobody fails in one step
+    decay = env.config.hard_motion_decay
+    assert 0.0 < decay < 1.0
+    assert torch.allclose(env.clip_failures, torch.full((2,), 10.0 * decay))
+    assert torch.allclose(env.library.weights, hard_motion_weights(env.clip_failures, env.clip_episodes, env.config.hard_motion_floor))
+
+
 def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_path):
     from tools.tracker import EvalTrackerArgs, TrainTrackerArgs, load_policy, run_eval_tracker, run_train_tracker
 
@@ -137,6 +152,7 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
         run_train_tracker(other)
     result = run_eval_tracker(EvalTrackerArgs(checkpoint=tmp_path / "run" / "tracker.pt", builtin=True))
     assert result["clips"] == 4 and 0.0 <= result["success_rate"] <= 1.0 and result["g_mpjpe_mm"] > 0
+    assert result["successful_only"]["humanoids"] == round(8 * result["success_rate_per_person"])
 
     # The demo simulates both partners with a checkpoint and shows the reference as a ghost.
     from tools.cli import main
@@ -164,6 +180,10 @@ def test_bad_tracker_inputs_give_clear_errors(tmp_path):
     tiny.save(tmp_path / "tiny.npz")
     with pytest.raises(MotionDataError, match="shorter than the observation horizon"):
         load_clips((tmp_path / "tiny.npz",), builtin=False)
+    fast = InteractionClip.from_joint_angles(short.root_pos_w, short.root_quat_w, short.joint_angles, fps=60.0, name="fast")
+    fast.save(tmp_path / "fast.npz")
+    with pytest.raises(MotionDataError, match="60 fps"):
+        load_clips((tmp_path / "fast.npz",), builtin=False)
     torch.save({"actor_state_dict": {}, "infos": {"format": "something-else"}}, tmp_path / "foreign.pt")
     with pytest.raises(ValueError, match="not a PhysReaction tracker checkpoint"):
         load_policy(tmp_path / "foreign.pt", None, torch.device("cpu"))

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from reaction.io.files import atomic_path, atomic_write_text
-from reaction.motion.clip import InteractionClip
+from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 from reaction.motion.errors import MotionDataError
 from reaction.motion.library import MotionLibrary, find_clip_files
 from tasks.tracking.config import PpoConfig, TrackingTaskConfig, make_tracking_env_config, rsl_rl_train_config
@@ -70,6 +70,9 @@ def load_clips(motions: tuple[Path, ...], builtin: bool) -> list[InteractionClip
     for clip in clips:
         if clip.num_persons != 2:
             raise MotionDataError(clip.name, f"the tracker trains on two-person clips, this one has {clip.num_persons}")
+        if clip.fps != CANONICAL_FPS:
+            # The tracker steps once per frame (30 Hz control); evaluation counts steps in frames.
+            raise MotionDataError(clip.name, f"clip is at {clip.fps:g} fps; the tracker needs the canonical {CANONICAL_FPS:g} fps")
         if clip.num_frames < OBSERVATION_HORIZON_STEPS + 1:
             raise MotionDataError(clip.name, f"clip has {clip.num_frames} frames, shorter than the observation horizon ({OBSERVATION_HORIZON_STEPS + 1})")
     return clips
@@ -342,11 +345,18 @@ def summarize(rollout: TrackedRollout) -> dict:
             "success_per_person": [bool(v) for v in metrics["success"][rows]],
             **{k: float(metrics[k][rows].mean()) for k in METRIC_KEYS},
         })  # fmt: skip
+    succeeded = metrics["success"]
     return {
         "clips": len(per_clip),
         "success_rate": sum(c["success"] for c in per_clip) / len(per_clip),
-        "success_rate_per_person": float(metrics["success"].float().mean()),
+        "success_rate_per_person": float(succeeded.float().mean()),
         **{k: float(metrics[k].mean()) for k in METRIC_KEYS},
+        # Errors over all humanoids include those that fell (metres off for the rest of the clip);
+        # PHC-style tables also give them over the successfully tracked sequences alone.
+        "successful_only": {
+            "humanoids": int(succeeded.sum()),
+            **{k: float(metrics[k][succeeded].mean()) if succeeded.any() else None for k in METRIC_KEYS},
+        },
         "eval_steps_per_s": rollout.steps_per_s,
         "per_clip": per_clip,
     }

@@ -70,9 +70,11 @@ def goal_observation(
 
 
 # ----------------------------------------------------------------------------------------------
-# Rewards: each tracking term is exp(-k * mean over bodies of a squared error).
+# Rewards: each tracking term is exp(-k * mean over bodies of a squared error). Vector errors
+# are averaged over their x, y, z components as in PHC, whose k values the config uses: summing
+# the components instead would make every vector term three times sharper.
 def body_position_reward(body_pos_w, ref_body_pos_w, k: float) -> torch.Tensor:
-    return torch.exp(-k * ((ref_body_pos_w - body_pos_w) ** 2).sum(-1).mean(-1))
+    return torch.exp(-k * ((ref_body_pos_w - body_pos_w) ** 2).mean(-1).mean(-1))
 
 
 def body_rotation_reward(body_quat_w, ref_body_quat_w, k: float) -> torch.Tensor:
@@ -83,7 +85,7 @@ def body_rotation_reward(body_quat_w, ref_body_quat_w, k: float) -> torch.Tensor
 
 
 def velocity_reward(velocity_w, ref_velocity_w, k: float) -> torch.Tensor:
-    return torch.exp(-k * ((ref_velocity_w - velocity_w) ** 2).sum(-1).mean(-1))
+    return torch.exp(-k * ((ref_velocity_w - velocity_w) ** 2).mean(-1).mean(-1))
 
 
 def power_penalty(joint_torque: torch.Tensor, joint_velocities: torch.Tensor) -> torch.Tensor:
