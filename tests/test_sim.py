@@ -160,6 +160,20 @@ def test_recorded_rollout_is_a_clip_with_the_simulated_body_poses(sim):
         assert np.allclose(clip.body_pos_w, simulated[world, ..., :3].numpy(), atol=1e-5)
 
 
+def test_recorded_rollout_keeps_each_partners_own_body_size():
+    from reaction.humanoid import HumanoidConfig
+    from reaction.sim.recorder import RolloutRecorder
+
+    sim = PairedSimulation(SimConfig(num_worlds=1, cpu_solver="mujoco", reactor=HumanoidConfig(body_scale=1.15)))
+    recorder = RolloutRecorder(sim, max_steps=3)
+    for _ in range(3):
+        sim.step()
+        recorder.record()
+    clip = recorder.clips("scaled")[0]
+    assert np.allclose(clip.body_pos_w[:, -1], sim.body_pose_w[0, :, :, :3].numpy(), atol=1e-5)
+    assert clip.body_pos_w[1, -1, :, 2].max() > 1.1 * clip.body_pos_w[0, -1, :, 2].max()  # the taller reactor
+
+
 def test_mujoco_c_backend_runs_one_pair_standing_touching_and_replayable():
     sim = PairedSimulation(SimConfig(num_worlds=1, cpu_solver="mujoco", partner_offset_m=(0.0, 1.70, 0.0)))
     touched = 0

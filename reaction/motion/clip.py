@@ -94,10 +94,11 @@ class InteractionClip:
         fps: float = CANONICAL_FPS,
         name: str = "clip",
         metadata: dict | None = None,
-        humanoid: HumanoidConfig = HumanoidConfig(),
+        humanoid: HumanoidConfig | tuple[HumanoidConfig, ...] = HumanoidConfig(),
         source: str = "<memory>",
     ) -> InteractionClip:
-        """Build a clip from (P, T, 3) root positions, (P, T, 4) rotations, (P, T, 69) angles."""
+        """Build a clip from (P, T, 3) root positions, (P, T, 4) rotations, (P, T, 69) angles;
+        ``humanoid`` is the body of every person, or one per person (partners of other sizes)."""
         root_pos = torch.as_tensor(np.asarray(root_pos_w), dtype=torch.float64)
         root_quat = torch.as_tensor(np.asarray(root_quat_w), dtype=torch.float64)
         angles = torch.as_tensor(np.asarray(joint_angles), dtype=torch.float64)
@@ -115,8 +116,18 @@ class InteractionClip:
                 bad = int((~torch.isfinite(value)).reshape(persons, frames, -1).any(-1).nonzero()[0, 1])
                 raise MotionDataError(source, f"{label} contain NaN or infinite values (first at frame {bad})")
         root_quat = root_quat / root_quat.norm(dim=-1, keepdim=True)
-        kinematics = HumanoidKinematics(humanoid, dtype=torch.float64)
-        body_pos, body_quat = kinematics.forward(root_pos, root_quat, angles)
+        bodies = (humanoid,) * persons if isinstance(humanoid, HumanoidConfig) else tuple(humanoid)
+        if len(bodies) != persons:
+            raise ValueError(f"{len(bodies)} humanoid configs for {persons} persons")
+        if len(set(bodies)) == 1:
+            body_pos, body_quat = HumanoidKinematics(bodies[0], dtype=torch.float64).forward(root_pos, root_quat, angles)
+        else:
+            per_person = [
+                HumanoidKinematics(body, dtype=torch.float64).forward(root_pos[p : p + 1], root_quat[p : p + 1], angles[p : p + 1])
+                for p, body in enumerate(bodies)
+            ]  # fmt: skip
+            body_pos = torch.cat([pos for pos, _ in per_person])
+            body_quat = torch.cat([quat for _, quat in per_person])
         dt = 1.0 / fps
         body_lin_vel = _finite_difference(body_pos, dt)
         joint_velocities = _finite_difference(angles, dt)

@@ -52,7 +52,8 @@ class RolloutRecorder:
             meta = {"source_format": "rollout", "roles": ["actor", "reactor"], "world": world, "diverged_frames": int(broken[world].any(0).sum()), **(metadata or {})}
             out.append(
                 InteractionClip.from_joint_angles(
-                    root_pos[world], root_quat[world], angles[world], fps=config.control_hz, name=f"{name}_w{world}", metadata=meta, humanoid=config.actor
+                    root_pos[world], root_quat[world], angles[world], fps=config.control_hz, name=f"{name}_w{world}", metadata=meta,
+                    humanoid=(config.actor, config.reactor),
                 )
             )
         return out
