@@ -13,6 +13,9 @@ Deviations from the project's tracker spec, and why:
   joint to the T-pose and ends each episode within a few steps; the residual form starts from
   plain reference PD and learns balance corrections, which fits our short GPU budgets. The
   applied PD targets (what demonstrations record) are absolute joint angles either way.
+- The learning rate starts at 1e-4 and follows rsl-rl's adaptive schedule (KL target 0.01, bounds
+  1e-5 to 1e-2), which can leave the spec's 2e-5 to 1e-4 band; ``--ppo.schedule fixed`` keeps it.
+  rsl-rl logs the rate it uses (Loss/learning_rate).
 - Power penalty weight -0.0001 instead of -0.0005: early exploration draws ~1.5 kW per humanoid
   (measured on an H100 run), so -0.0005 made the per-step reward negative (-0.75 power vs at most
   +1 tracking) and an early termination the better deal for PPO.
