@@ -13,8 +13,9 @@ file to commit and to resume from on a later machine), summaries and scalar logs
 training under ``setsid`` so that it outlives the device call, and poll it with snapshots).
 
 benchmarks/lent_gpu/ holds the device-run sequence (prepare, launch detached, poll, or a short
-synchronous run through torchrun). The GPU kit of ../shared/gpu/pack lacks pure-Python packages this job imports (pyvers, which
-tensordict needs, and tyro, docstring_parser, typeguard, tqdm): carry copies of them, e.g.
+synchronous run through torchrun). The GPU kit of ../shared/gpu/pack lacks pure-Python packages
+this job imports (pyvers, which tensordict needs, and tyro, docstring_parser, typeguard, tqdm):
+carry copies of them, e.g.
 ``for m in pyvers tyro docstring_parser typeguard tqdm; do cp -r $(python -c "import $m,os;print(os.path.dirname($m.__file__))") outputs/pykit/; done``,
 and add ``$PWD/outputs/pykit`` to PYTHONPATH.
 """
@@ -48,7 +49,7 @@ def main() -> None:
     parser.add_argument("--clips", type=Path, required=True)
     parser.add_argument("--minutes", type=float, default=5.0)
     parser.add_argument("--num-envs", type=int, default=8192)
-    parser.add_argument("--save-interval", type=int, default=50, help="iterations between full checkpoints (about 28 MB each)")
+    parser.add_argument("--save-interval", type=int, default=50, help="iterations between full checkpoints (about 39 MB each at the default network size)")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--resume-from", type=Path, help="checkpoint for `resume` (default: the newest in the run folder), e.g. assets/tracker/tracker.pt")
     parser.add_argument("--device", default="cuda")
