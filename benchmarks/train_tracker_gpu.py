@@ -12,8 +12,8 @@ file to commit and to resume from on a later machine), summaries and scalar logs
 ``snapshot`` exports the newest periodic checkpoint of a run still in progress (start the
 training under ``setsid`` so that it outlives the device call, and poll it with snapshots).
 
-benchmarks/lent_gpu/ holds the device-run sequence (prepare, launch detached, poll, or a short
-synchronous run through torchrun). The GPU kit of ../shared/gpu/pack lacks pure-Python packages
+benchmarks/lent_gpu/ holds the device-run sequence (prepare, launch detached through one-rank
+torchrun, poll). The GPU kit of ../shared/gpu/pack lacks pure-Python packages
 this job imports (pyvers, which tensordict needs, and tyro, docstring_parser, typeguard, tqdm):
 carry copies of them, e.g.
 ``for m in pyvers tyro docstring_parser typeguard tqdm; do cp -r $(python -c "import $m,os;print(os.path.dirname($m.__file__))") outputs/pykit/; done``,

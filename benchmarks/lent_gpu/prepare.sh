@@ -7,8 +7,9 @@
 #   1. carry [".gpu/1"]  bash .gpu/1/unpack.sh
 #   2. carry [".gpu/2"]  bash .gpu/2/unpack.sh
 #   3. carry [".gpu/3", "outputs/salsa_clips", "outputs/pykit"]
-#        bash benchmarks/lent_gpu/launch.sh MINUTES && bash /tmp/gpu_poll.sh 540   (detached, polled)
-#      or bash benchmarks/lent_gpu/short.sh ITERATIONS                              (synchronous)
+#        bash benchmarks/lent_gpu/launch.sh MINUTES && bash /tmp/gpu_poll.sh 540
+#      (the training runs detached; MINUTES from the budget left: start, unpack and the first
+#      kernel compilation take about 5 minutes of it)
 #   4. bash /tmp/gpu_poll.sh 570, until it prints ALL_DONE
 # Evaluate the tracker.pt that comes back here, on the CPU (saves device time):
 #   physreaction eval tracker --checkpoint T --motions outputs/salsa_clips/60_0{1..7}.npz --builtin --json train.json
