@@ -119,15 +119,12 @@ class InteractionClip:
         bodies = (humanoid,) * persons if isinstance(humanoid, HumanoidConfig) else tuple(humanoid)
         if len(bodies) != persons:
             raise ValueError(f"{len(bodies)} humanoid configs for {persons} persons")
-        if len(set(bodies)) == 1:
-            body_pos, body_quat = HumanoidKinematics(bodies[0], dtype=torch.float64).forward(root_pos, root_quat, angles)
-        else:
-            per_person = [
-                HumanoidKinematics(body, dtype=torch.float64).forward(root_pos[p : p + 1], root_quat[p : p + 1], angles[p : p + 1])
-                for p, body in enumerate(bodies)
-            ]  # fmt: skip
-            body_pos = torch.cat([pos for pos, _ in per_person])
-            body_quat = torch.cat([quat for _, quat in per_person])
+        per_person = [
+            HumanoidKinematics(body, dtype=torch.float64).forward(root_pos[p : p + 1], root_quat[p : p + 1], angles[p : p + 1])
+            for p, body in enumerate(bodies)
+        ]  # fmt: skip
+        body_pos = torch.cat([pos for pos, _ in per_person])
+        body_quat = torch.cat([quat for _, quat in per_person])
         dt = 1.0 / fps
         body_lin_vel = _finite_difference(body_pos, dt)
         joint_velocities = _finite_difference(angles, dt)
