@@ -228,3 +228,25 @@ def test_two_rank_training_on_the_cpu_saves_one_checkpoint_that_evaluates(tmp_pa
     assert len(list((tmp_path / "run").glob("events.out.tfevents.*"))) == 1  # one writer: rank 0
     result = run_eval_tracker(EvalTrackerArgs(checkpoint=tmp_path / "run" / "tracker.pt", builtin=True))
     assert result["clips"] == 4 and result["g_mpjpe_mm"] > 0
+
+
+def test_training_curve_summary_reads_a_killed_runs_scalars(tmp_path):
+    from tools.curve import PlotTrainingArgs, read_scalars, run_plot_training
+
+    lines = []
+    for iteration in range(10):
+        lines.append({"tag": "Train/mean_reward", "value": float(iteration), "step": iteration})
+        lines.append({"tag": "Train/mean_episode_length", "value": 10.0 + iteration, "step": iteration})
+        lines.append({"tag": "Perf/total_fps", "value": 10.0 if iteration < 3 else 100.0 + iteration, "step": iteration})
+    lines.append({"tag": "Train/mean_reward", "value": 99.0, "step": 9})  # a resumed run repeats a step: later wins
+    text = "\n".join(json.dumps(line) for line in lines) + '\n{"tag": "Train/mean_rew'  # killed mid-write
+    (tmp_path / "scalars.jsonl").write_text(text)
+    summary = run_plot_training(PlotTrainingArgs(run=tmp_path, out=tmp_path / "curve.png", json=tmp_path / "curve.json"))
+    assert summary["last_iteration"] == 9 and summary["max_mean_reward"] == 99.0
+    assert [p["iteration"] for p in summary["mean_reward"]] == [0, 2, 5, 9]
+    assert summary["env_steps_per_s_median"] == 106.0  # warm-up iterations 0-2 left out
+    assert (tmp_path / "curve.png").stat().st_size > 1000 and json.loads((tmp_path / "curve.json").read_text()) == summary
+
+    (tmp_path / "bad.jsonl").write_text('not json\n{"tag": "a", "value": 1, "step": 0}\n')
+    with pytest.raises(ValueError, match="bad.jsonl:1"):
+        read_scalars(tmp_path / "bad.jsonl")

@@ -29,6 +29,7 @@ COMMANDS: tuple[Command, ...] = (
     Command(("data", "builtin"), "tools.data", "BuiltinArgs", "run_builtin", "write the built-in procedural interactions as clips"),
     Command(("train", "tracker"), "tools.tracker", "TrainTrackerArgs", "run_train_tracker", "train the motion tracker with rsl-rl PPO (torchrun for several GPUs)"),
     Command(("eval", "tracker"), "tools.tracker", "EvalTrackerArgs", "run_eval_tracker", "track every clip to its end; success, G-MPJPE, MPJPE, acc/vel errors (JSON)"),
+    Command(("plot", "training"), "tools.curve", "PlotTrainingArgs", "run_plot_training", "a training run's reward, episode length and steps/s: PNG + JSON summary"),
     Command(("export", "usd"), "tools.inspect", "ExportUsdArgs", "run_export_usd", "write a clip or rollout as a USD scene"),
     Command(("render",), "tools.inspect", "RenderArgs", "run_render", "render a clip or rollout to PNG / GIF / MP4"),
 )

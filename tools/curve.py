@@ -1,0 +1,116 @@
+"""`physreaction plot training`: a training run's curve as a picture and a JSON summary.
+
+Reads the ``scalars.jsonl`` that every training run writes (one {"tag", "value", "step"} object
+per line, see envs.rsl_rl_env.ScalarLogWriter), so it works without TensorBoard and on a run that
+is still going.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from reaction.io.files import atomic_path, atomic_write_text
+
+REWARD_TAG = "Train/mean_reward"
+EPISODE_LENGTH_TAG = "Train/mean_episode_length"
+THROUGHPUT_TAG = "Perf/total_fps"
+WARMUP_ITERATIONS = 3
+"""iterations left out of the steady-state throughput: the first ones compile kernels and capture graphs"""
+
+
+@dataclass
+class PlotTrainingArgs:
+    """Plot mean reward, episode length and env steps/s over iterations; summarise them as JSON."""
+
+    run: Annotated[Path, tyro.conf.Positional]
+    """a training log directory, or its scalars.jsonl"""
+    out: Path = Path("training_curve.png")
+    json: Path | None = None
+    """also write the summary here"""
+
+
+def read_scalars(path: Path) -> dict[str, list[tuple[int, float]]]:
+    """tag -> [(iteration, value)] in file order; a resumed run's later lines win for a repeated step."""
+    path = path / "scalars.jsonl" if path.is_dir() else path
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such scalars file (a training run writes scalars.jsonl in its log directory)")
+    series: dict[str, dict[int, float]] = {}
+    lines = path.read_text().splitlines()
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            tag, step, value = record["tag"], int(record["step"]), float(record["value"])
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+            if number == len(lines):
+                continue  # a job killed mid-write leaves one partial last line
+            raise ValueError(f"{path}:{number}: not a scalar record ({error})") from None
+        series.setdefault(tag, {})[step] = value
+    return {tag: sorted(points.items()) for tag, points in series.items()}
+
+
+def summarize_curve(series: dict[str, list[tuple[int, float]]]) -> dict:
+    """Reward and episode length at the start, a quarter, half and the end of the run; the
+    steady-state throughput (median env steps/s after the warm-up iterations)."""
+    if REWARD_TAG not in series:
+        raise ValueError(f"no {REWARD_TAG!r} in the scalars: no episode has ended yet")
+
+    def checkpoints(tag: str) -> list[dict]:
+        points = series.get(tag, [])
+        if not points:
+            return []
+        picks = sorted({0, len(points) // 4, len(points) // 2, len(points) - 1})
+        return [{"iteration": points[i][0], "value": points[i][1]} for i in picks]
+
+    fps = [value for step, value in series.get(THROUGHPUT_TAG, []) if step >= series[THROUGHPUT_TAG][0][0] + WARMUP_ITERATIONS]
+    fps.sort()
+    iterations = [step for step, _ in series[REWARD_TAG]]
+    return {
+        "first_iteration": iterations[0],
+        "last_iteration": iterations[-1],
+        "mean_reward": checkpoints(REWARD_TAG),
+        "max_mean_reward": max(value for _, value in series[REWARD_TAG]),
+        "mean_episode_length_steps": checkpoints(EPISODE_LENGTH_TAG),
+        "env_steps_per_s_median": fps[len(fps) // 2] if fps else math.nan,
+        "env_steps_per_s_note": f"median of Perf/total_fps over iterations after the first {WARMUP_ITERATIONS} (rsl-rl: collection + update)",
+    }
+
+
+def plot_curve(series: dict[str, list[tuple[int, float]]], out: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [(REWARD_TAG, "mean episode reward"), (EPISODE_LENGTH_TAG, "mean episode length (steps)"), (THROUGHPUT_TAG, "env steps / s")]
+    figure, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.6))
+    for axis, (tag, label) in zip(axes, panels):
+        points = series.get(tag, [])
+        axis.plot([p[0] for p in points], [p[1] for p in points], linewidth=1.2)
+        axis.set_xlabel("PPO iteration")
+        axis.set_title(label)
+        axis.grid(alpha=0.3)
+    figure.suptitle(title)
+    figure.tight_layout()
+    with atomic_path(out) as tmp:
+        figure.savefig(tmp, dpi=110, format=out.suffix.lstrip(".") or "png")
+    plt.close(figure)
+    return out
+
+
+def run_plot_training(args: PlotTrainingArgs) -> dict:
+    series = read_scalars(args.run)
+    summary = summarize_curve(series)
+    plot_curve(series, args.out, f"tracker training: {args.run}")
+    print(json.dumps(summary, indent=2))
+    if args.json is not None:
+        atomic_write_text(args.json, json.dumps(summary, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return summary
