@@ -5,11 +5,13 @@
 # Python packages the GPU machine lacks) and outputs/salsa_clips (CMU salsa as canonical clips).
 # Then, in device runs back to back (the machine stays warm ~30 s between runs):
 #   1. carry [".gpu/1"]  bash .gpu/1/unpack.sh
-#   2. carry [".gpu/2"]  bash .gpu/2/unpack.sh
+#   2. carry [".gpu/2", "outputs/warp_cache"]  bash .gpu/2/unpack.sh && bash benchmarks/lent_gpu/warp_cache.sh restore
+#      (outputs/warp_cache: the kernel cache an earlier run brought back, see warp_cache.sh; copy
+#      a returned warp_cache/ folder there; without it the kernels compile on the first step)
 #   3. carry [".gpu/3", "outputs/salsa_clips", "outputs/pykit"]
 #        bash benchmarks/lent_gpu/launch.sh MINUTES && bash /tmp/gpu_poll.sh 540
 #      (the training runs detached; MINUTES from the budget left: start, unpack and the first
-#      kernel compilation take about 5 minutes of it)
+#      kernel compilation take about 5 minutes of it, 2 with a restored kernel cache)
 #   4. bash /tmp/gpu_poll.sh 570, until it prints ALL_DONE
 # Evaluate the tracker.pt that comes back here, on the CPU (saves device time):
 #   physreaction eval tracker --checkpoint T --motions outputs/salsa_clips/60_0{1..7}.npz --builtin --json train.json
