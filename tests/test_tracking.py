@@ -146,7 +146,8 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     # ... also from the small export that gets committed (actor and critic, no optimizer state).
     from_export = dataclasses.replace(resumed, log_dir=tmp_path / "run4", resume=tmp_path / "run" / "tracker.pt")
     assert run_train_tracker(from_export) == 0
-    assert json.loads((tmp_path / "run4" / "train_summary.json").read_text())["iterations_total"] == 3
+    summary = json.loads((tmp_path / "run4" / "train_summary.json").read_text())
+    assert summary["iterations_total"] == 3 and summary["env_steps_per_s_steady"] is None  # no iteration past the warm-up
     other = TrainTrackerArgs(num_envs=4, max_iterations=1, log_dir=tmp_path / "run3", resume=tmp_path / "run" / "model_final.pt")
     with pytest.raises(ValueError, match="another ppo config"):
         run_train_tracker(other)

@@ -8,7 +8,6 @@ is still going.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -56,6 +55,13 @@ def read_scalars(path: Path) -> dict[str, list[tuple[int, float]]]:
     return {tag: sorted(points.items()) for tag, points in series.items()}
 
 
+def steady_steps_per_s(series: dict[str, list[tuple[int, float]]]) -> float | None:
+    """Median env steps/s (all ranks) over the iterations after the warm-up; None if there are none."""
+    points = series.get(THROUGHPUT_TAG, [])
+    fps = sorted(value for step, value in points if step >= points[0][0] + WARMUP_ITERATIONS) if points else []
+    return fps[len(fps) // 2] if fps else None
+
+
 def summarize_curve(series: dict[str, list[tuple[int, float]]]) -> dict:
     """Reward and episode length at the start, a quarter, half and the end of the run; the
     steady-state throughput (median env steps/s after the warm-up iterations)."""
@@ -69,8 +75,6 @@ def summarize_curve(series: dict[str, list[tuple[int, float]]]) -> dict:
         picks = sorted({0, len(points) // 4, len(points) // 2, len(points) - 1})
         return [{"iteration": points[i][0], "value": points[i][1]} for i in picks]
 
-    fps = [value for step, value in series.get(THROUGHPUT_TAG, []) if step >= series[THROUGHPUT_TAG][0][0] + WARMUP_ITERATIONS]
-    fps.sort()
     iterations = [step for step, _ in series[REWARD_TAG]]
     return {
         "first_iteration": iterations[0],
@@ -78,7 +82,7 @@ def summarize_curve(series: dict[str, list[tuple[int, float]]]) -> dict:
         "mean_reward": checkpoints(REWARD_TAG),
         "max_mean_reward": max(value for _, value in series[REWARD_TAG]),
         "mean_episode_length_steps": checkpoints(EPISODE_LENGTH_TAG),
-        "env_steps_per_s_median": fps[len(fps) // 2] if fps else math.nan,
+        "env_steps_per_s_median": steady_steps_per_s(series),
         "env_steps_per_s_note": f"median of Perf/total_fps over iterations after the first {WARMUP_ITERATIONS} (rsl-rl: collection + update)",
     }
 

@@ -21,6 +21,7 @@ from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 from reaction.motion.errors import MotionDataError
 from reaction.motion.library import MotionLibrary, find_clip_files
 from tasks.tracking.config import PpoConfig, TrackingTaskConfig, make_tracking_env_config, rsl_rl_train_config
+from tools.curve import read_scalars, steady_steps_per_s
 
 CHECKPOINT_FORMAT = "physreaction-tracker-1"
 OBSERVATION_HORIZON_STEPS = 2  # the goal observation reads the reference one step ahead
@@ -192,6 +193,8 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
             "iterations_total": runner.current_learning_iteration,
             "env_steps": steps,
             "env_steps_per_s": steps / elapsed,
+            # without the first iterations' kernel compilation and graph capture: the benchmark number
+            "env_steps_per_s_steady": steady_steps_per_s(read_scalars(Path(args.log_dir))),
             "wall_s": elapsed,
             "num_envs_per_rank": args.num_envs,
             "world_size": int(os.getenv("WORLD_SIZE", "1")),
