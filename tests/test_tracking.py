@@ -232,7 +232,7 @@ def test_two_rank_training_on_the_cpu_saves_one_checkpoint_that_evaluates(tmp_pa
 
 
 def test_training_curve_summary_reads_a_killed_runs_scalars(tmp_path):
-    from tools.curve import PlotTrainingArgs, read_scalars, run_plot_training
+    from tools.curve import PlotTrainingArgs, read_scalars, run_plot_training, steady_steps_per_s
 
     lines = []
     for iteration in range(10):
@@ -246,6 +246,7 @@ def test_training_curve_summary_reads_a_killed_runs_scalars(tmp_path):
     assert summary["last_iteration"] == 9 and summary["max_mean_reward"] == 99.0
     assert [p["iteration"] for p in summary["mean_reward"]] == [0, 2, 5, 9]
     assert summary["env_steps_per_s_median"] == 106.0  # warm-up iterations 0-2 left out
+    assert steady_steps_per_s(read_scalars(tmp_path), since_iteration=5) == 109.0  # resumed at 5: 5-7 left out, upper median of 108, 109
     assert (tmp_path / "curve.png").stat().st_size > 1000 and json.loads((tmp_path / "curve.json").read_text()) == summary
 
     (tmp_path / "bad.jsonl").write_text('not json\n{"tag": "a", "value": 1, "step": 0}\n')

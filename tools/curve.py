@@ -55,9 +55,10 @@ def read_scalars(path: Path) -> dict[str, list[tuple[int, float]]]:
     return {tag: sorted(points.items()) for tag, points in series.items()}
 
 
-def steady_steps_per_s(series: dict[str, list[tuple[int, float]]]) -> float | None:
-    """Median env steps/s (all ranks) over the iterations after the warm-up; None if there are none."""
-    points = series.get(THROUGHPUT_TAG, [])
+def steady_steps_per_s(series: dict[str, list[tuple[int, float]]], since_iteration: int = 0) -> float | None:
+    """Median env steps/s (all ranks) over the iterations after the warm-up of the run that began
+    at ``since_iteration`` (a resumed run may append to an earlier run's log); None if there are none."""
+    points = [(step, value) for step, value in series.get(THROUGHPUT_TAG, []) if step >= since_iteration]
     fps = sorted(value for step, value in points if step >= points[0][0] + WARMUP_ITERATIONS) if points else []
     return fps[len(fps) // 2] if fps else None
 

@@ -169,6 +169,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
         runner.load(str(args.resume), load_cfg=parts, map_location=str(env.device))
         kind = "training checkpoint" if full else "export, fresh optimizer"
         print(f"resumed from {args.resume} ({kind}) at iteration {runner.current_learning_iteration}")
+    first_iteration = runner.current_learning_iteration
     start = time.perf_counter()
     done = 0
     # Learn in chunks so that a wall-time budget can end the run cleanly, with a checkpoint.
@@ -194,7 +195,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
             "env_steps": steps,
             "env_steps_per_s": steps / elapsed,
             # without the first iterations' kernel compilation and graph capture: the benchmark number
-            "env_steps_per_s_steady": steady_steps_per_s(read_scalars(Path(args.log_dir))),
+            "env_steps_per_s_steady": steady_steps_per_s(read_scalars(Path(args.log_dir)), since_iteration=first_iteration),
             "wall_s": elapsed,
             "num_envs_per_rank": args.num_envs,
             "world_size": int(os.getenv("WORLD_SIZE", "1")),
