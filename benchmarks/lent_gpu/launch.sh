@@ -26,6 +26,11 @@ python -m torch.distributed.run --standalone --nproc_per_node=1 -m tools.cli tra
   --max-minutes $MINUTES --log-dir /tmp/tracker_run --ppo.save-interval 50 ${RESUME:+--resume $RESUME} > /tmp/train_log.txt 2>&1
 echo "train exit \$?" >> /tmp/train_log.txt
 for f in tracker.pt train_summary.json scalars.jsonl train_config.json; do cp /tmp/tracker_run/\$f /tmp/results/; done
+# Evaluate on the GPU while it is here (the kernels are cached by now); the CPU eval afterwards is the fallback.
+timeout 150 python -m tools.cli eval tracker --checkpoint /tmp/results/tracker.pt --device $DEVICE --builtin \
+  --motions /tmp/salsa_clips/60_0{1..7}.npz --json /tmp/results/eval_train.json > /tmp/results/eval_train.log 2>&1
+timeout 90 python -m tools.cli eval tracker --checkpoint /tmp/results/tracker.pt --device $DEVICE \
+  --motions /tmp/salsa_clips/60_1{0,1}.npz --json /tmp/results/eval_held_out.json > /tmp/results/eval_held_out.log 2>&1
 touch /tmp/results/ALL_DONE
 JOB
 chmod +x /tmp/job.sh

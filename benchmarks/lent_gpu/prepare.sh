@@ -11,9 +11,11 @@
 #   3. carry [".gpu/3", "outputs/salsa_clips", "outputs/pykit"]
 #        bash benchmarks/lent_gpu/launch.sh MINUTES && bash /tmp/gpu_poll.sh 540
 #      (the training runs detached; MINUTES from the budget left: start, unpack and the first
-#      kernel compilation take about 5 minutes of it, 2 with a restored kernel cache)
+#      kernel compilation take about 5 minutes of it, 2 with a restored kernel cache; the GPU eval
+#      at the end of the job adds about 1)
 #   4. bash /tmp/gpu_poll.sh 570, until it prints ALL_DONE
-# Evaluate the tracker.pt that comes back here, on the CPU (saves device time):
+# The job ends with eval_train.json and eval_held_out.json made on the GPU. If it was cut short,
+# evaluate the tracker.pt that came back here, on the CPU:
 #   physreaction eval tracker --checkpoint T --motions outputs/salsa_clips/60_0{1..7}.npz --builtin --json train.json
 #   physreaction eval tracker --checkpoint T --motions outputs/salsa_clips/60_1{0,1}.npz --json held_out.json
 set -euo pipefail
