@@ -14,8 +14,9 @@
 #      kernel compilation take about 5 minutes of it, 2 with a restored kernel cache; the GPU eval
 #      at the end of the job adds about 1)
 #   4. bash /tmp/gpu_poll.sh 570, until it prints ALL_DONE
-# The job ends with eval_train.json and eval_held_out.json made on the GPU. If it was cut short,
-# evaluate the tracker.pt that came back here, on the CPU:
+# Each poll brings back tracker.pt, train_log.txt and results.tgz (see poll.sh), the last one also
+# the full checkpoint in parts. The job ends with eval_train.json and eval_held_out.json made on
+# the GPU (in results.tgz). If it was cut short, evaluate the tracker.pt here, on the CPU:
 #   physreaction eval tracker --checkpoint T --motions outputs/salsa_clips/60_0{1..7}.npz --builtin --json train.json
 #   physreaction eval tracker --checkpoint T --motions outputs/salsa_clips/60_1{0,1}.npz --json held_out.json
 set -euo pipefail
