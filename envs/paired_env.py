@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import torch
 
 from reaction.humanoid import skeleton as sk
+from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.motion.library import MotionLibrary, MotionState
 from reaction.sim import HUMANOIDS_PER_WORLD, PairedSimulation, SimConfig
 
@@ -74,6 +75,10 @@ class PairedMotionEnv:
         self.clip_failures = torch.zeros(library.num_clips, device=self.device)
         self.clip_episodes = torch.zeros(library.num_clips, device=self.device)
         self.nan_resets = torch.zeros((), dtype=torch.long, device=self.device)
+        # (H, 24, 8, 3) and (H, 24): the collision geometry of actor and reactor, for reset lifting.
+        geometry = [collision_points_b(humanoid) for humanoid in (config.sim.actor, config.sim.reactor)]
+        self._collision_points_b = torch.stack([points for points, _ in geometry]).to(self.device)
+        self._collision_radius_b = torch.stack([radius for _, radius in geometry]).to(self.device)
         self._reference: dict[int, MotionState] = {}
         self.reset_all()
 
@@ -120,12 +125,18 @@ class PairedMotionEnv:
         self._place_at_reference(world_mask)
 
     def _place_at_reference(self, world_mask: torch.Tensor) -> None:
-        """Simulated state := reference state at clip_time, for the worlds in ``world_mask``."""
+        """Simulated state := reference state at clip_time, for the worlds in ``world_mask``.
+
+        A humanoid whose reference pose reaches into the ground (mocap noise: a few cm on about
+        one salsa frame in ten) is lifted until it just touches it; the contact solver would
+        otherwise push it out at up to 0.5 m/s in the first step."""
         self._reference.clear()
         ref = self.reference(0)
+        lowest = lowest_point_z(ref.body_pos_w, ref.body_quat_w, self._collision_points_b, self._collision_radius_b)  # (W, H)
+        root_pos_w = ref.root_pos_w + torch.nn.functional.pad((-lowest).clamp(min=0.0)[..., None], (2, 0))
         self.sim.reset_masked(
             world_mask,
-            root_pos_w=ref.root_pos_w,
+            root_pos_w=root_pos_w,
             root_quat_w=ref.root_quat_w,
             joint_angles=ref.joint_angles,
             root_lin_vel_w=ref.body_lin_vel_w[:, :, 0],

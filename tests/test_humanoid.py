@@ -81,3 +81,26 @@ def test_torch_fk_matches_newton_eval_fk():
     assert (positions - body_q[:, :3]).abs().max() < 1e-5
     sign = torch.sign((rotations * body_q[:, 3:]).sum(-1, keepdim=True))
     assert (rotations * sign - body_q[:, 3:]).abs().max() < 1e-5
+
+
+def test_lowest_geometry_point_matches_hand_computed_boxes_and_capsules():
+    from reaction.humanoid.geometry import collision_points_b, lowest_body_points_z, lowest_point_z
+    from reaction.math import quat_from_axis_angle
+
+    points, radius = collision_points_b()
+    fk = HumanoidKinematics()
+    identity = torch.tensor([[0.0, 0.0, 0.0, 1.0]])
+    for lift in (0.0, 0.1):  # the rest pose at rest_root_height touches the ground with its feet
+        body_pos, body_quat = fk.forward(torch.tensor([[0.0, 0.0, rest_root_height() + lift]]), identity, torch.zeros(1, NUM_DOFS))
+        assert lowest_point_z(body_pos, body_quat, points, radius).item() == pytest.approx(lift, abs=1e-6)
+    at_origin = torch.zeros(1, NUM_BODIES, 3)
+    upright = identity.expand(1, NUM_BODIES, 4)
+    lowest = lowest_body_points_z(at_origin, upright, points, radius)[0]
+    pelvis, hip = sk.GEOMETRY[0], sk.GEOMETRY[1]
+    assert lowest[0].item() == pytest.approx(pelvis.center[2] - pelvis.half_extents[2], abs=1e-6)  # box: centre minus half height
+    knee_z = sk.BODY_OFFSETS[hip.toward_child][2]
+    assert lowest[1].item() == pytest.approx(hip.end_fraction * knee_z - hip.radius, abs=1e-6)  # capsule: lower end minus radius
+    # Turned 90 degrees about x, the pelvis box's y half extent points down.
+    on_side = quat_from_axis_angle(torch.tensor([torch.pi / 2, 0.0, 0.0])).expand(1, NUM_BODIES, 4)
+    lowest_on_side = lowest_body_points_z(at_origin, on_side, points, radius)[0, 0]
+    assert lowest_on_side.item() == pytest.approx(pelvis.center[1] - pelvis.half_extents[1], abs=1e-6)

@@ -230,6 +230,24 @@ def test_motion_library_interpolates_and_samples_by_weight():
         MotionLibrary.from_paths(["/nonexistent/folder"])
 
 
+def test_grounding_stands_each_partner_on_the_floor_and_keeps_their_placement():
+    from reaction.humanoid import rest_root_height
+    from reaction.humanoid.geometry import collision_points_b, lowest_point_z
+    from reaction.motion.grounding import grounded_clip
+
+    frames = 10
+    root_pos = torch.zeros(2, frames, 3)
+    root_pos[0, :, 2] = rest_root_height() + 0.05  # the actor floats 5 cm
+    root_pos[1, :, 2] = rest_root_height() - 0.03  # the reactor stands 3 cm in the floor
+    root_pos[1, :, 0] = 1.2
+    root_quat = torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(2, frames, 4)
+    clip = grounded_clip(root_pos, root_quat, torch.zeros(2, frames, NUM_DOFS), "grounding", {}, "<test>")
+    points, radius = collision_points_b()
+    lowest = lowest_point_z(torch.from_numpy(clip.body_pos_w), torch.from_numpy(clip.body_quat_w), points, radius)
+    assert torch.allclose(lowest, torch.zeros(2, frames), atol=1e-5)
+    assert np.allclose(clip.root_pos_w[..., :2], root_pos[..., :2].numpy())  # only heights change
+
+
 def test_builtin_interactions_are_kinematically_plausible():
     feet = [sk.body_index(n) for n in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")]
     for clip in builtin_clips():

@@ -19,7 +19,7 @@ def test_all_salsa_pairs_convert_with_small_error_and_partners_in_one_frame(sals
         assert clip.num_persons == 2 and clip.metadata["skeleton_family"] == "daz"
         means.append(report.mean_error_mm)
         assert report.mean_error_mm < 45.0, report.summary()
-        # One scale and one ground offset for both: the partners' distance is the source's.
+        # One scale for both: the partners' distance is the source's.
         gap = np.abs(report.source_partner_distance_m - report.clip_partner_distance_m)
         assert gap.mean() < 0.03, report.summary()
         assert clip.body_pos_w[..., 2].min() > -0.05  # nobody sinks into the floor

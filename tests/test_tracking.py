@@ -93,6 +93,30 @@ def test_reset_puts_both_partners_exactly_in_the_reference_state(env):
     assert goal[..., :3].abs().max() < 0.15  # next frame is 1/30 s ahead
 
 
+def test_reset_lifts_a_reference_pose_that_sinks_into_the_ground(env):
+    from reaction.humanoid.geometry import collision_points_b, lowest_point_z
+
+    def sunk(clip, depth=0.04):  # the actor 4 cm in the floor, as noisy mocap can be
+        shifted = dataclasses.replace(clip, root_pos_w=clip.root_pos_w.copy(), body_pos_w=clip.body_pos_w.copy())
+        shifted.root_pos_w[0, :, 2] -= depth
+        shifted.body_pos_w[0, :, :, 2] -= depth
+        return shifted
+
+    original = env.library
+    env.library = MotionLibrary([sunk(c) for c in builtin_clips(["high_five", "push_and_step_back"])])
+    try:
+        env.start_clips(torch.tensor([0, 1]), torch.tensor([1.0, 2.0]))
+        ref = env.reference(0)
+        points, radius = collision_points_b()
+        assert lowest_point_z(ref.body_pos_w, ref.body_quat_w, points, radius)[:, 0].max() < -0.03
+        assert torch.allclose(lowest_point_z(env.body_pos_w, env.body_quat_w, points, radius), torch.zeros(2, 2), atol=1e-4)
+        lift = env.body_pos_w[..., 0, 2] - ref.body_pos_w[..., 0, 2]
+        assert torch.allclose(lift[:, 0], torch.full((2,), 0.04), atol=1e-4) and lift[:, 1].abs().max() < 1e-5
+        assert torch.allclose(env.sim.joint_angles, ref.joint_angles, atol=1e-6)  # the pose itself is the reference
+    finally:
+        env.library = original
+
+
 def test_nan_in_one_world_resets_that_world_only_and_is_counted(env):
     env.start_clips(torch.tensor([0, 1]))
     before = int(env.nan_resets)

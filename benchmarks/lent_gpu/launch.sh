@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
 # Run 3 of the GPU sequence: install the last kit part, then start the training job detached
 # (setsid) so that it outlives this device call.
-#   bash benchmarks/lent_gpu/launch.sh MINUTES [RESUME]   # RESUME e.g. assets/tracker/tracker.pt
+#   bash benchmarks/lent_gpu/launch.sh MINUTES [RESUME]
+# RESUME: checkpoint to continue from; default assets/tracker/in_progress/tracker.pt where it exists
+# (the committed run so far), 'none' for a fresh run.
 # The training goes through torchrun with one rank: issue 3's one-GPU run of the multi-GPU command line.
 # A dry run of the whole flow on a CPU machine (no kit, 4 humanoids):
 #   NO_KIT=1 DEVICE=cpu NUM_ENVS=4 bash benchmarks/lent_gpu/launch.sh 1 && OUT=/tmp/out bash /tmp/gpu_poll.sh 300
 set -euo pipefail
 MINUTES=$1
 RESUME=${2:-}
+if [ -z "$RESUME" ] && [ -f assets/tracker/in_progress/tracker.pt ]; then RESUME=assets/tracker/in_progress/tracker.pt; fi
+if [ "$RESUME" = none ]; then RESUME=; fi
 DEVICE=${DEVICE:-cuda}
 NUM_ENVS=${NUM_ENVS:-8192}
 [ -n "${NO_KIT:-}" ] || bash .gpu/3/unpack.sh

@@ -1,29 +1,37 @@
-"""Standing clips on the ground: one vertical offset per clip, shared by its persons."""
+"""Standing clips on the ground: one vertical offset per person, from the exact foot geometry.
+
+Why per person: partners are retargeted with one common scale, but real partners differ in
+height and marker placement, so one shared offset leaves one of them floating and the other in
+the floor (CMU salsa: the reactor's feet floated more than 3 cm in 25-60% of frames, the actor's
+sank more than 1 cm in about 30%). A vertical offset per person keeps the horizontal placement,
+which is what the interaction depends on.
+"""
 
 from __future__ import annotations
 
 import torch
 
-from reaction.humanoid import skeleton as sk
+from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.humanoid.mjcf import HumanoidConfig
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 
+GROUND_PERCENTILE = 25.0
+"""Percentile of a person's per-frame lowest geometry point that is put at z = 0: low enough that
+few frames sink into the floor (about 10% by more than 1 cm on salsa), high enough that jumps and
+short mocap glitches do not lift the whole clip."""
 
-def ground_offset(body_pos_w: torch.Tensor, humanoid: HumanoidConfig = HumanoidConfig(), percentile: float = 5.0) -> float:
-    """Height (m) to subtract so that the feet stand on z = 0.
 
-    Per frame the lowest sole point is estimated from the ankle and toe origins and their rest
-    heights above the sole; a low percentile over all frames ignores short glitches and jumps.
-    """
-    rest = HumanoidKinematics(humanoid, dtype=torch.float64).rest_positions()
-    toe = sk.body_index("L_Toe")
-    toe_geom = sk.GEOMETRY[toe]
-    sole_z = rest[toe, 2] + (toe_geom.center[2] - toe_geom.half_extents[2]) * humanoid.body_scale
-    feet = [sk.body_index(n) for n in sk.FEET_BODY_NAMES]
-    height_above_sole = (rest[feet, 2] - sole_z).to(body_pos_w.dtype)
-    lowest = (body_pos_w[..., feet, 2] - height_above_sole).amin(-1)
-    return float(torch.quantile(lowest.reshape(-1).double(), percentile / 100.0))
+def ground_offsets(
+    body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, humanoid: HumanoidConfig = HumanoidConfig(), percentile: float = GROUND_PERCENTILE
+) -> torch.Tensor:
+    """(P,) height (m) to subtract from each person so that they stand on z = 0.
+
+    body_pos_w (P, T, 24, 3), body_quat_w (P, T, 24, 4): per frame, the lowest point of the
+    humanoid's collision geometry (all bodies, so a kneeling or lying person counts too)."""
+    points_b, radius_b = collision_points_b(humanoid, dtype=body_pos_w.dtype)
+    lowest = lowest_point_z(body_pos_w, body_quat_w, points_b, radius_b)  # (P, T)
+    return torch.quantile(lowest.double(), percentile / 100.0, dim=-1).to(body_pos_w.dtype)
 
 
 def grounded_clip(
@@ -36,12 +44,12 @@ def grounded_clip(
     fps: float = CANONICAL_FPS,
     humanoid: HumanoidConfig = HumanoidConfig(),
 ) -> InteractionClip:
-    """A clip from root poses and angles (P, T, ...), lifted or lowered onto the ground as a whole."""
+    """A clip from root poses and angles (P, T, ...), each person lifted or lowered onto the ground."""
     root_pos_w = torch.as_tensor(root_pos_w).detach().cpu().double().clone()
     root_quat_w = torch.as_tensor(root_quat_w).detach().cpu().double()
     joint_angles = torch.as_tensor(joint_angles).detach().cpu().double()
-    body_pos_w, _ = HumanoidKinematics(humanoid, dtype=torch.float64).forward(root_pos_w, root_quat_w, joint_angles)
-    root_pos_w[..., 2] -= ground_offset(body_pos_w, humanoid)
+    body_pos_w, body_quat_w = HumanoidKinematics(humanoid, dtype=torch.float64).forward(root_pos_w, root_quat_w, joint_angles)
+    root_pos_w[..., 2] -= ground_offsets(body_pos_w, body_quat_w, humanoid)[:, None]
     return InteractionClip.from_joint_angles(
         root_pos_w, root_quat_w, joint_angles, fps=fps, name=name, metadata=metadata, humanoid=humanoid, source=source
     )

@@ -75,8 +75,8 @@ def convert_bvh_group(
 ) -> tuple[InteractionClip, RetargetReport]:
     """Retarget one BVH per person (captured together, one frame of reference) into one clip.
 
-    All persons get one common scale and one common ground offset, so their relative placement
-    is the source's, scaled.
+    All persons get one common scale, so their horizontal placement is the source's, scaled; each
+    person is then stood on the ground on its own (reaction.motion.grounding says why).
     """
     if not 1 <= len(paths) <= 2:
         raise MotionDataError(", ".join(map(str, paths)), f"a clip holds 1 or 2 persons, got {len(paths)} files")
