@@ -19,6 +19,8 @@
 # the GPU (in results.tgz). If it was cut short, evaluate the tracker.pt here, on the CPU:
 #   physreaction eval tracker --checkpoint T --motions outputs/salsa_clips/60_0{1..7}.npz --builtin --json train.json
 #   physreaction eval tracker --checkpoint T --motions outputs/salsa_clips/60_1{0,1}.npz --json held_out.json
+# Commit the returned tracker.pt, its eval JSONs and training curve to assets/tracker/in_progress/
+# (launch.sh resumes from there), or to assets/tracker/ once it meets the tracker's targets.
 set -euo pipefail
 ../shared/gpu/pack
 mkdir -p outputs/pykit
