@@ -1,9 +1,9 @@
-"""Standing clips on the ground: one vertical offset per person, from the exact foot geometry.
+"""Standing clips on the ground: one vertical offset per person, from the exact collision geometry.
 
 Why per person: partners are retargeted with one common scale, but real partners differ in
 height and marker placement, so one shared offset leaves one of them floating and the other in
-the floor (CMU salsa: the reactor's feet floated more than 3 cm in 25-60% of frames, the actor's
-sank more than 1 cm in about 30%). A vertical offset per person keeps the horizontal placement,
+the floor (CMU salsa, with one offset: the reactor floated more than 3 cm in up to 61% of a clip's
+frames, the actor sank more than 1 cm in 21-37%; per person: about 10% and 3-11%). A vertical offset per person keeps the horizontal placement,
 which is what the interaction depends on.
 """
 
