@@ -2,9 +2,10 @@
 
 Why per person: partners are retargeted with one common scale, but real partners differ in
 height and marker placement, so one shared offset leaves one of them floating and the other in
-the floor (CMU salsa, with one offset: the reactor floated more than 3 cm in up to 61% of a clip's
-frames, the actor sank more than 1 cm in 21-37%; per person: about 10% and 3-11%). A vertical offset per person keeps the horizontal placement,
-which is what the interaction depends on.
+the floor. CMU salsa with one offset: the reactor floated more than 3 cm in up to 61% of a clip's
+frames, the actor sank more than 1 cm in 21-37%. With one offset per person: about 10% of frames
+sink more than 1 cm and 3-11% float more than 3 cm (one outlier person at 37%). A vertical offset
+per person keeps the horizontal placement, which is what the interaction depends on.
 """
 
 from __future__ import annotations
