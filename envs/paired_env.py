@@ -133,7 +133,8 @@ class PairedMotionEnv:
         self._reference.clear()
         ref = self.reference(0)
         lowest = lowest_point_z(ref.body_pos_w, ref.body_quat_w, self._collision_points_b, self._collision_radius_b)  # (W, H)
-        root_pos_w = ref.root_pos_w + torch.nn.functional.pad((-lowest).clamp(min=0.0)[..., None], (2, 0))
+        root_pos_w = ref.root_pos_w.clone()
+        root_pos_w[..., 2] += (-lowest).clamp(min=0.0)
         self.sim.reset_masked(
             world_mask,
             root_pos_w=root_pos_w,
