@@ -42,6 +42,11 @@ class PairedTrackingVecEnv(VecEnv):
     def get_observations(self) -> TensorDict:
         return self._obs
 
+    def reset(self) -> TensorDict:
+        """Reference-state initialisation of every world (a new episode everywhere)."""
+        self._obs = self.flatten_observations(self.env.reset_all())
+        return self._obs
+
     def step(self, actions: torch.Tensor):
         obs, reward, world_done, time_out, log = self.env.step(actions.view(self.env.num_worlds, HUMANOIDS_PER_WORLD, -1))
         self._obs = self.flatten_observations(obs)

@@ -93,6 +93,25 @@ def test_reset_then_same_targets_replays_exactly(sim):
     assert torch.equal(trajectories[0], trajectories[1])
 
 
+def test_solver_iteration_cap_bounds_the_iterations_each_world_uses(sim):
+    _reset_all(sim)
+    solver_niter = wp.to_torch(sim.solver.mjw_data.solver_niter)
+    generator = torch.Generator().manual_seed(4)
+    kick = 0.5 * torch.randn(sim.pd_target.shape, generator=generator)
+    sim.step(kick)
+    uncapped = solver_niter.clone()
+    assert uncapped.max() > 2  # a kicked pair needs more than two iterations to converge
+    sim.set_solver_iterations(2)
+    try:
+        _reset_all(sim)
+        sim.step(kick)
+        assert solver_niter.max() == 2
+    finally:
+        sim.set_solver_iterations(sim.config.solver.iterations)
+    with pytest.raises(ValueError, match="at least 1"):
+        sim.set_solver_iterations(0)
+
+
 def test_torch_view_write_changes_warp_state(sim):
     _reset_all(sim)
     sim.joint_q[2, 1, 0] = 7.5

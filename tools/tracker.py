@@ -130,7 +130,8 @@ def _torch_device(name: str) -> torch.device:
 
 def checkpoint_infos(args: TrainTrackerArgs) -> dict:
     task = dataclasses.asdict(args.task)
-    for runtime_only in ("num_worlds", "device", "seed", "cpu_solver"):
+    # How the physics is computed, not what is learned: a run may resume under other values.
+    for runtime_only in ("num_worlds", "device", "seed", "cpu_solver", "solver_iterations"):
         task.pop(runtime_only)
     return {"format": CHECKPOINT_FORMAT, "task": task, "ppo": dataclasses.asdict(args.ppo)}
 
@@ -201,6 +202,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
             "world_size": int(os.getenv("WORLD_SIZE", "1")),
             "device": str(env.device),
             "device_name": torch.cuda.get_device_name(env.device) if env.device.type == "cuda" else "cpu",
+            "solver_iterations": args.task.solver_iterations,
             "nan_resets": int(env.nan_resets),
         }
         atomic_write_text(Path(args.log_dir) / "train_summary.json", json.dumps(summary, indent=2) + "\n")

@@ -4,6 +4,7 @@
 #   bash benchmarks/lent_gpu/launch.sh MINUTES [RESUME]
 # RESUME: checkpoint to continue from; default assets/tracker/in_progress/tracker.pt where it exists
 # (the committed run so far), 'none' for a fresh run.
+#   bash benchmarks/lent_gpu/launch.sh stage   (only copy the carried clips and packages to /tmp)
 # The training goes through torchrun with one rank: issue 3's one-GPU run of the multi-GPU command line.
 # A dry run of the whole flow on a CPU machine (no kit, 4 humanoids):
 #   NO_KIT=1 DEVICE=cpu NUM_ENVS=4 bash benchmarks/lent_gpu/launch.sh 1 && OUT=/tmp/out bash /tmp/gpu_poll.sh 300
@@ -14,17 +15,30 @@ if [ -z "$RESUME" ] && [ -f assets/tracker/in_progress/tracker.pt ]; then RESUME
 if [ "$RESUME" = none ]; then RESUME=; fi
 DEVICE=${DEVICE:-cuda}
 NUM_ENVS=${NUM_ENVS:-8192}
-[ -n "${NO_KIT:-}" ] || bash .gpu/3/unpack.sh
 rm -rf /tmp/repo && mkdir -p /tmp/repo && cp -r reaction envs tasks tools benchmarks pyproject.toml /tmp/repo/
 if [ -d assets ]; then cp -r assets /tmp/repo/; fi
-rm -rf /tmp/salsa_clips /tmp/pykit && cp -r outputs/salsa_clips /tmp/salsa_clips && cp -r outputs/pykit /tmp/pykit && cp benchmarks/lent_gpu/poll.sh /tmp/gpu_poll.sh
-mkdir -p /tmp/results
+# Clips and pure-Python packages: carried with this call, or staged in /tmp by an earlier call when
+# the kit part and they together exceed what one call may carry (64 MiB):
+#   carry ["outputs/salsa_clips", "outputs/pykit"]  bash benchmarks/lent_gpu/launch.sh stage
+for staged in salsa_clips pykit; do
+  if [ -d outputs/$staged ]; then rm -rf /tmp/$staged && cp -r outputs/$staged /tmp/$staged; fi
+  [ -d /tmp/$staged ] || { echo "outputs/$staged: carry it with this call or stage it first"; exit 1; }
+done
+[ "$MINUTES" = stage ] && { echo "staged"; exit 0; }
+[ -n "${NO_KIT:-}" ] || bash .gpu/3/unpack.sh
+cp benchmarks/lent_gpu/poll.sh /tmp/gpu_poll.sh
+rm -rf /tmp/results /tmp/tracker_run /tmp/warp_cache_saved && mkdir -p /tmp/results  # nothing of an earlier job on this machine
 cat > /tmp/job.sh <<JOB
 #!/usr/bin/env bash
 export PYTHONPATH=/tmp/site:/tmp/pykit:/tmp/repo
 export WARP_CACHE_PATH=/tmp/warp_cache  # see warp_cache.sh
 cd /tmp/repo
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > /tmp/results/gpu.txt 2>&1
+# Rollout throughput under solver iteration caps 50 / 20 / 10, with the policy resumed from (about a minute).
+if [ -n "$RESUME" ] && [ -z "\${SKIP_SOLVER_BENCH:-}" ]; then
+  timeout 240 python -m benchmarks.solver_iterations --checkpoint $RESUME --motions /tmp/salsa_clips/60_0{1..7}.npz \
+    --num-envs $NUM_ENVS --device $DEVICE --json /tmp/results/solver_iterations.json > /tmp/results/solver_iterations.log 2>&1
+fi
 python -m torch.distributed.run --standalone --nproc_per_node=1 -m tools.cli train tracker \
   --motions /tmp/salsa_clips/60_0{1..7}.npz --num-envs $NUM_ENVS --device $DEVICE --max-iterations 100000 \
   --max-minutes $MINUTES --log-dir /tmp/tracker_run --ppo.save-interval 50 ${RESUME:+--resume $RESUME} > /tmp/train_log.txt 2>&1

@@ -196,12 +196,32 @@ class PairedSimulation:
         self.graph = None
         self._warp_stream = wp.get_stream(self.device) if self.device.is_cuda else None
         if self.device.is_cuda and config.use_cuda_graph:
-            with self._warp_scope(), wp.ScopedDevice(self.device):
-                self._substeps()  # compile kernels and allocate outside the capture
-                with wp.ScopedCapture() as capture:
-                    self._substeps()
-            self.graph = capture.graph
+            self._capture()
             self.reset_worlds(torch.arange(self.num_worlds, device=self.torch_device), **self.default_reset_state())
+
+    def _capture(self) -> None:
+        """Record one control step (all substeps) as a CUDA graph; the warm-up step before it
+        compiles the kernels and allocates outside the capture."""
+        with self._warp_scope(), wp.ScopedDevice(self.device):
+            self._substeps()
+            with wp.ScopedCapture() as capture:
+                self._substeps()
+        self.graph = capture.graph
+
+    def set_solver_iterations(self, iterations: int) -> None:
+        """Change the solver's iteration cap (the graph bakes it in: re-captured on the GPU).
+
+        The solver stops early once a world has converged (MuJoCo's tolerance), but on the GPU
+        every world waits for the slowest one, so the cap bounds the cost of a step. The warm-up
+        step of a re-capture advances the simulation by one control step."""
+        if iterations < 1:
+            raise ValueError(f"solver iterations must be at least 1, got {iterations}")
+        if self._uses_mujoco_c:
+            self.solver.mj_model.opt.iterations = iterations
+            return
+        self.solver.mjw_model.opt.iterations = iterations
+        if self.graph is not None:
+            self._capture()
 
     def _quiet_iteration_warnings(self) -> None:
         """Hitting the (deliberately small) solver iteration caps is expected, not an overflow:

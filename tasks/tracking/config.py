@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import torch
 
 from envs.paired_env import EnvConfig, PairedMotionEnv, RewardTerm, TerminationTerm
-from reaction.sim import SimConfig
+from reaction.sim import SimConfig, SolverConfig
 from tasks.tracking import terms
 
 
@@ -60,6 +60,11 @@ class TrackingTaskConfig:
     action_scale: float = 0.5
     seed: int = 0
     cpu_solver: str = "warp"  # "mujoco": MuJoCo's C library for a single world on the CPU
+    solver_iterations: int = 10
+    """MuJoCo solver iteration cap. Under the tracker, the solver converges (tolerance 1e-8) in
+    6 iterations on average and at most about 11 in a batch of 64 worlds (CPU, salsa). A cap of
+    10 cuts 4% of world-substeps short with the same failure count as 50. mjlab trains humanoid
+    tracking with 10. On the GPU every world waits for the slowest, so the cap sets the step cost."""
 
     @classmethod
     def from_dict(cls, values: dict, **overrides) -> TrackingTaskConfig:
@@ -99,7 +104,14 @@ def make_tracking_env_config(task: TrackingTaskConfig = TrackingTaskConfig()) ->
         TerminationTerm("far_from_reference", lambda env: terms.far_from_reference(env.body_pos_w, reference_now(env).body_pos_w, task.termination_distance_m)),
     ]
     return EnvConfig(
-        sim=SimConfig(num_worlds=task.num_worlds, device=task.device, check_inputs=False, seed=task.seed, cpu_solver=task.cpu_solver),
+        sim=SimConfig(
+            num_worlds=task.num_worlds,
+            device=task.device,
+            check_inputs=False,
+            seed=task.seed,
+            cpu_solver=task.cpu_solver,
+            solver=SolverConfig(iterations=task.solver_iterations),
+        ),
         observations={"policy": [policy_observation]},
         rewards=rewards,
         terminations=terminations,
