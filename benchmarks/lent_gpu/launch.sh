@@ -1,15 +1,18 @@
 #!/usr/bin/env bash
-# Run 3 of the GPU sequence: install the last kit part, then start the training job detached
+# Run 4 of the GPU sequence: install the last kit part, then start the training job detached
 # (setsid) so that it outlives this device call.
 #   bash benchmarks/lent_gpu/launch.sh MINUTES [RESUME]
 # RESUME: checkpoint to continue from; default assets/tracker/in_progress/tracker.pt where it exists
 # (the committed run so far), 'none' for a fresh run.
 #   bash benchmarks/lent_gpu/launch.sh stage   (only copy the carried clips and packages to /tmp)
+#   bash benchmarks/lent_gpu/launch.sh sweep MINUTES   (benchmarks and a config comparison instead, see sweep.sh)
 # The training goes through torchrun with one rank: issue 3's one-GPU run of the multi-GPU command line.
 # A dry run of the whole flow on a CPU machine (no kit, 4 humanoids):
 #   NO_KIT=1 DEVICE=cpu NUM_ENVS=4 bash benchmarks/lent_gpu/launch.sh 1 && OUT=/tmp/out bash /tmp/gpu_poll.sh 300
 set -euo pipefail
 MINUTES=$1
+SWEEP=
+if [ "$MINUTES" = sweep ]; then SWEEP=1; MINUTES=$2; shift; fi
 RESUME=${2:-}
 if [ -z "$RESUME" ] && [ -f assets/tracker/in_progress/tracker.pt ]; then RESUME=assets/tracker/in_progress/tracker.pt; fi
 if [ "$RESUME" = none ]; then RESUME=; fi
@@ -27,7 +30,22 @@ done
 [ "$MINUTES" = stage ] && { echo "staged"; exit 0; }
 [ -n "${NO_KIT:-}" ] || bash .gpu/3/unpack.sh
 cp benchmarks/lent_gpu/poll.sh /tmp/gpu_poll.sh
-rm -rf /tmp/results /tmp/tracker_run /tmp/warp_cache_saved && mkdir -p /tmp/results  # nothing of an earlier job on this machine
+rm -rf /tmp/results /tmp/tracker_run /tmp/sweep /tmp/throughput_run /tmp/warp_cache_saved /tmp/train_log.txt && mkdir -p /tmp/results  # nothing of an earlier job on this machine
+if [ -n "$SWEEP" ]; then
+  touch /tmp/warp_cache_saved  # the kernels are those of the restored cache: nothing new to bring back
+  cat > /tmp/job.sh <<SWEEPJOB
+#!/usr/bin/env bash
+export PYTHONPATH=/tmp/site:/tmp/pykit:/tmp/repo WARP_CACHE_PATH=/tmp/warp_cache
+export DEVICE=$DEVICE BENCH_ENVS=$NUM_ENVS SWEEP_ENVS=${SWEEP_ENVS:-2048}
+cd /tmp/repo
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > /tmp/results/gpu.txt 2>&1
+bash benchmarks/lent_gpu/sweep.sh $MINUTES $RESUME
+SWEEPJOB
+  chmod +x /tmp/job.sh
+  setsid nohup /tmp/job.sh > /tmp/job_out.txt 2>&1 < /dev/null &
+  echo "sweep job started"
+  exit 0
+fi
 cat > /tmp/job.sh <<JOB
 #!/usr/bin/env bash
 export PYTHONPATH=/tmp/site:/tmp/pykit:/tmp/repo

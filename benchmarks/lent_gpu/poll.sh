@@ -14,7 +14,15 @@ grep -v "^\s*$" /tmp/train_log.txt | grep -iv "warning" | tail -c 6000
 [ -f /tmp/results/ALL_DONE ] && echo "ALL_DONE" || echo "still running"
 rm -rf /tmp/bundle && mkdir -p /tmp/bundle && cp -r /tmp/results/. /tmp/bundle/
 cp /tmp/job_out.txt /tmp/bundle/ 2>/dev/null
-if [ ! -f /tmp/bundle/tracker.pt ]; then
+# A sweep (sweep.sh): each variant's small files in the bundle, its final tracker.pt beside it.
+for run in /tmp/sweep/*/; do
+  [ -d "$run" ] || continue
+  name=$(basename "$run")
+  mkdir -p "/tmp/bundle/sweep/$name"
+  for f in scalars.jsonl train_summary.json train_config.json; do cp "$run/$f" "/tmp/bundle/sweep/$name/" 2>/dev/null; done
+  [ -f "$run/tracker.pt" ] && cp "$run/tracker.pt" "$OUT/sweep_$name.pt"
+done
+if [ ! -f /tmp/bundle/tracker.pt ] && [ -d /tmp/tracker_run ]; then
   (cd /tmp/repo && python benchmarks/train_tracker_gpu.py snapshot --clips /tmp/salsa_clips --out /tmp/bundle 2>&1 | tail -2)
 fi
 [ -f /tmp/bundle/tracker.pt ] && mv /tmp/bundle/tracker.pt "$OUT/tracker.pt"

@@ -8,12 +8,13 @@
 #   2. carry [".gpu/2", "outputs/warp_cache"]  bash .gpu/2/unpack.sh && bash benchmarks/lent_gpu/warp_cache.sh restore
 #      (outputs/warp_cache: the kernel cache an earlier run brought back, see warp_cache.sh; copy
 #      a returned warp_cache/ folder there; without it the kernels compile on the first step)
-#   3. carry [".gpu/3", "outputs/salsa_clips", "outputs/pykit"]
-#        bash benchmarks/lent_gpu/launch.sh MINUTES && bash /tmp/gpu_poll.sh 540
+#   3. carry ["outputs/salsa_clips", "outputs/pykit"]  bash benchmarks/lent_gpu/launch.sh stage
+#      (one call may carry 64 MiB with the tracked files: the clips and the last kit part do not fit together)
+#   4. carry [".gpu/3"]  bash benchmarks/lent_gpu/launch.sh MINUTES && bash /tmp/gpu_poll.sh 540
 #      (the training runs detached; MINUTES from the budget left: start, unpack and the first
 #      kernel compilation take about 5 minutes of it, 2 with a restored kernel cache; the GPU eval
 #      at the end of the job adds about 1)
-#   4. bash /tmp/gpu_poll.sh 570, until it prints ALL_DONE
+#   5. bash /tmp/gpu_poll.sh 570, until it prints ALL_DONE
 # Each poll brings back tracker.pt, train_log.txt and results.tgz (see poll.sh), the last one also
 # the full checkpoint in parts. The job ends with eval_train.json and eval_held_out.json made on
 # the GPU (in results.tgz). If it was cut short, evaluate the tracker.pt here, on the CPU:
