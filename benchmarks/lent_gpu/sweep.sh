@@ -19,6 +19,11 @@ VARIANTS=(
   "std035_kl002|--ppo.init-std 0.35 --ppo.desired-kl 0.02"
   "std035_nopower|--ppo.init-std 0.35 --task.rewards.power-weight 0"
 )
+if [ -n "${SWEEP_VARIANTS:-}" ]; then  # e.g. SWEEP_VARIANTS="base std035": only those
+  chosen=()
+  for variant in "${VARIANTS[@]}"; do [[ " $SWEEP_VARIANTS " == *" ${variant%%|*} "* ]] && chosen+=("$variant"); done
+  VARIANTS=("${chosen[@]}")
+fi
 log() { echo "[$(date +%T)] $*" >> /tmp/train_log.txt; }
 log "sweep: ${#VARIANTS[@]} variants x $MINUTES min"
 if [ -n "$RESUME" ]; then
