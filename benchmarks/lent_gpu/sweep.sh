@@ -3,7 +3,7 @@
 # detached (run from /tmp/repo, the packages on PYTHONPATH):
 #   1. rollout throughput under solver iteration caps 50 and 10 (benchmarks/solver_iterations.py),
 #   2. whole-PPO throughput at 8192 humanoids, fresh, 8 iterations (the benchmark number),
-#   3. the variants below, trained from scratch side by side on the same GPU for MINUTES, 2048
+#   3. (MINUTES > 0) the variants below, trained from scratch side by side on the same GPU for MINUTES, 2048
 #      humanoids each, so that their curves compare iteration by iteration.
 # Each variant's scalars.jsonl, train_summary.json and final tracker.pt come back through poll.sh.
 set -uo pipefail
@@ -36,6 +36,7 @@ timeout 300 python -m tools.cli train tracker --motions $CLIPS --num-envs $BENCH
 cp /tmp/throughput_run/train_summary.json /tmp/results/throughput_8192_summary.json 2>/dev/null
 cp /tmp/throughput_run/scalars.jsonl /tmp/results/throughput_8192_scalars.jsonl 2>/dev/null
 log "throughput run done"
+if [ "$MINUTES" = 0 ]; then VARIANTS=(); fi  # benchmarks only
 pids=()
 for variant in "${VARIANTS[@]}"; do
   name=${variant%%|*}
