@@ -75,10 +75,10 @@ def run(args: SolverIterationsArgs) -> dict:
         env.sim.set_solver_iterations(cap)
         vec_env.reset()
         rollout(args.warmup_steps, record=False)
-        torch.cuda.synchronize(device) if device.type == "cuda" else None
+        wp.synchronize_device(env.sim.device)
         start = time.perf_counter()
         niter_sum, niter_max_sum, capped, failures = rollout(args.timed_steps, record=True)
-        torch.cuda.synchronize(device) if device.type == "cuda" else None
+        wp.synchronize_device(env.sim.device)
         elapsed = time.perf_counter() - start
         row = {
             "iterations_cap": cap,

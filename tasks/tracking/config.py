@@ -61,10 +61,11 @@ class TrackingTaskConfig:
     seed: int = 0
     cpu_solver: str = "warp"  # "mujoco": MuJoCo's C library for a single world on the CPU
     solver_iterations: int = 10
-    """MuJoCo solver iteration cap. Under the tracker, the solver converges (tolerance 1e-8) in
-    6 iterations on average and at most about 11 in a batch of 64 worlds (CPU, salsa). A cap of
-    10 cuts 4% of world-substeps short with the same failure count as 50. mjlab trains humanoid
-    tracking with 10. On the GPU every world waits for the slowest, so the cap sets the step cost."""
+    """MuJoCo solver iteration cap. Under the tracker (64 salsa worlds, 30 steps, on the CPU),
+    the solver converges (tolerance 1e-8) in 6 iterations on average; the slowest world of a
+    step needs 11 on average. A cap of 10 cuts 4% of world-substeps short and ended as many
+    episodes as a cap of 50 (89 each). mjlab trains humanoid tracking with 10. On the GPU every
+    world waits for the slowest one, so the cap sets the cost of a step."""
 
     @classmethod
     def from_dict(cls, values: dict, **overrides) -> TrackingTaskConfig:
