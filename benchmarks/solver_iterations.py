@@ -42,9 +42,9 @@ def run(args: SolverIterationsArgs) -> dict:
     from envs.rsl_rl_env import PairedTrackingVecEnv
     from reaction.motion.library import MotionLibrary
     from tasks.tracking.config import TrackingTaskConfig, make_tracking_env_config
-    from tools.tracker import _torch_device, build_actor, load_clips, read_checkpoint
+    from tools.tracker import torch_device, build_actor, load_clips, read_checkpoint
 
-    device = _torch_device(args.device)
+    device = torch_device(args.device)
     saved = read_checkpoint(args.checkpoint)
     task = TrackingTaskConfig.from_dict(saved["infos"]["task"], num_worlds=args.num_envs // 2, device=args.device)
     env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(load_clips(args.motions, args.builtin), device=device))

@@ -117,14 +117,15 @@ def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: 
     if int(os.getenv("WORLD_SIZE", "1")) > 1 and device != "cpu":
         device = f"cuda:{local_rank}"  # one rank per GPU; CPU ranks share the CPU
     task = dataclasses.replace(args.task, num_worlds=args.num_envs // 2, device=device, seed=args.seed + rank)
-    library = MotionLibrary(clips, device=_torch_device(device))
+    library = MotionLibrary(clips, device=torch_device(device))
     env = PairedMotionEnv(make_tracking_env_config(task), library)
     vec_env = PairedTrackingVecEnv(env)
-    runner = AtomicRunner(vec_env, rsl_rl_train_config(args.ppo), log_dir=log_dir, device=str(_torch_device(device)))
+    runner = AtomicRunner(vec_env, rsl_rl_train_config(args.ppo), log_dir=log_dir, device=str(torch_device(device)))
     return runner, env
 
 
-def _torch_device(name: str) -> torch.device:
+def torch_device(name: str) -> torch.device:
+    """The torch device of a Warp device name ("cpu", "cuda", "cuda:N"), for tensors made before the simulation."""
     return torch.device("cuda", int(name.split(":")[1]) if ":" in name else 0) if name.startswith("cuda") else torch.device("cpu")
 
 
@@ -293,7 +294,7 @@ def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str
     from reaction.metrics.tracking import tracking_metrics
     from reaction.sim.recorder import RolloutRecorder
 
-    device = _torch_device(device_name)
+    device = torch_device(device_name)
     saved = read_checkpoint(checkpoint)
     # One pair on the CPU runs on MuJoCo's C library, an order of magnitude faster than Warp's CPU kernels.
     cpu_solver = "mujoco" if device.type == "cpu" and len(clips) == 1 else "warp"
