@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import torch
 
 from reaction.humanoid import skeleton as sk
-from reaction.humanoid.geometry import collision_points_b, lowest_point_z
+from reaction.humanoid.geometry import collision_capsules_b, collision_points_b, lowest_point_z, partner_overlap
 from reaction.motion.library import MotionLibrary, MotionState
 from reaction.sim import HUMANOIDS_PER_WORLD, PairedSimulation, SimConfig
 
@@ -47,6 +47,11 @@ class EnvConfig:
     max_episode_s: float = 10.0
     random_start: bool = True  # RSI at a random clip time; False: every episode starts at t = 0
     hard_motion_sampling: bool = True
+    max_start_overlap_m: float | None = 0.02
+    """RSI starts only at clip frames where the partners' reference bodies overlap by at most this
+    much (inscribed capsules; None: anywhere). Retargeting to our body shapes leaves the partners
+    of some salsa frames 2 to 13 cm inside each other; started there, the contact solver pushes
+    them apart with up to 26 kN in the first step."""
     hard_motion_floor: float = 0.05  # weight floor so that easy clips keep being seen
     hard_motion_decay: float = 0.999
     """per control step: the failure statistics forget with a time constant of ~1000 steps"""
@@ -80,7 +85,20 @@ class PairedMotionEnv:
         self._collision_points_b = torch.stack([points for points, _ in geometry]).to(self.device)
         self._collision_radius_b = torch.stack([radius for _, radius in geometry]).to(self.device)
         self._reference: dict[int, MotionState] = {}
+        if config.max_start_overlap_m is not None:
+            library.restrict_start_frames(self.reference_partner_overlap() <= config.max_start_overlap_m)
         self.reset_all()
+
+    def reference_partner_overlap(self, frames_per_chunk: int = 2048) -> torch.Tensor:
+        """(total_frames,) deepest overlap (m) of the partners' bodies in every library frame (<= 0: apart)."""
+        capsules = [collision_capsules_b(humanoid) for humanoid in (self.config.sim.actor, self.config.sim.reactor)]
+        ends_b = torch.stack([ends for ends, _ in capsules]).to(self.device)
+        radius_b = torch.stack([radius for _, radius in capsules]).to(self.device)
+        body_pos_w, body_quat_w = self.library.frames["body_pos_w"], self.library.frames["body_quat_w"]
+        return torch.cat([
+            partner_overlap(body_pos_w[first : first + frames_per_chunk], body_quat_w[first : first + frames_per_chunk], ends_b, radius_b)
+            for first in range(0, self.library.total_frames, frames_per_chunk)
+        ])  # fmt: skip
 
     # ------------------------------------------------------------------------------------------
     # State accessors the terms use: simulated (W, H, 24, ...) and reference at step offsets.

@@ -104,3 +104,34 @@ def test_lowest_geometry_point_matches_hand_computed_boxes_and_capsules():
     on_side = quat_from_axis_angle(torch.tensor([torch.pi / 2, 0.0, 0.0])).expand(1, NUM_BODIES, 4)
     lowest_on_side = lowest_body_points_z(at_origin, on_side, points, radius)[0, 0]
     assert lowest_on_side.item() == pytest.approx(pelvis.center[1] - pelvis.half_extents[1], abs=1e-6)
+
+
+def test_segment_distance_and_partner_overlap_match_hand_computed_cases():
+    from reaction.humanoid.geometry import collision_capsules_b, partner_overlap, segment_distance
+
+    def distance(*ends):
+        return segment_distance(*(torch.tensor(end, dtype=torch.float64) for end in ends)).item()
+
+    assert distance([0, 0, 0], [1, 0, 0], [0.5, -1, 0.3], [0.5, 1, 0.3]) == pytest.approx(0.3)  # crossing, 0.3 apart
+    assert distance([0, 0, 0], [1, 0, 0], [2, 0.4, 0], [3, 0.4, 0]) == pytest.approx(np.hypot(1.0, 0.4))  # end to end
+    assert distance([0, 0, 0], [1, 0, 0], [0.2, 0.5, 0], [0.8, 0.5, 0]) == pytest.approx(0.5)  # parallel
+    assert distance([0, 0, 0], [0, 0, 0], [1, -1, 2], [1, 1, 2]) == pytest.approx(np.sqrt(5.0))  # a point and a segment
+    ends, radius = collision_capsules_b(dtype=torch.float64)
+    # A box's inscribed capsule: the pelvis box's smallest half extent, along its longest (y) axis.
+    pelvis = sk.GEOMETRY[0]
+    assert radius[0].item() == pytest.approx(min(pelvis.half_extents))
+    assert (ends[0, 1] - ends[0, 0]).tolist() == pytest.approx([0.0, 2 * (pelvis.half_extents[1] - min(pelvis.half_extents)), 0.0])
+    fk = HumanoidKinematics()
+    identity = torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=torch.float64)
+    standing = [fk.forward(torch.tensor([[x, 0.0, 1.0]], dtype=torch.float64), identity, torch.zeros(1, NUM_DOFS, dtype=torch.float64)) for x in (0.0, 0.05, 3.0)]
+    pairs = lambda a, b: (torch.stack([standing[a][0], standing[b][0]], 1), torch.stack([standing[a][1], standing[b][1]], 1))  # noqa: E731
+    both_ends, both_radius = torch.stack([ends, ends]), torch.stack([radius, radius])
+    # Two humanoids in one place overlap by their thickest pair of bodies, the chest capsules.
+    assert partner_overlap(*pairs(0, 0), both_ends, both_radius).item() == pytest.approx(2 * radius.max().item())
+    # 5 cm apart along x, the (parallel) chest capsules are as far apart as the shift across their axis.
+    chest = int(radius.argmax())
+    axis = (ends[chest, 1] - ends[chest, 0]) / (ends[chest, 1] - ends[chest, 0]).norm()
+    shift = torch.tensor([0.05, 0.0, 0.0], dtype=torch.float64)
+    across = (shift - (shift @ axis) * axis).norm().item()
+    assert partner_overlap(*pairs(0, 1), both_ends, both_radius).item() == pytest.approx(2 * radius[chest].item() - across, abs=1e-9)
+    assert partner_overlap(*pairs(0, 2), both_ends, both_radius).item() < -2.0

@@ -224,6 +224,16 @@ def test_motion_library_interpolates_and_samples_by_weight():
     assert torch.allclose(late.root_pos_w[0], torch.from_numpy(clips[0].root_pos_w[:, -1]))
     library.set_weights([0.0, 1.0])
     assert (library.sample_clips(64, torch.Generator().manual_seed(0)) == 1).all()
+    # Restricted start frames: clip 0 may start only at frames 3 and 7; clip 1 allows none, so keeps all.
+    allowed = torch.zeros(library.total_frames, dtype=torch.bool)
+    allowed[[3, 7]] = True
+    library.restrict_start_frames(allowed)
+    many = torch.cat([torch.zeros(500, dtype=torch.long), torch.ones(500, dtype=torch.long)])
+    start_frames = (library.sample_times(many, generator=torch.Generator().manual_seed(1)) * 30).round().long()
+    assert set(start_frames[:500].tolist()) == {3, 7}
+    assert len(set(start_frames[500:].tolist())) > 50 and start_frames[500:].max() < clips[1].num_frames
+    with pytest.raises(ValueError, match="shape"):
+        library.restrict_start_frames(allowed[:-1])
     with pytest.raises(MotionDataError, match="at least one clip"):
         MotionLibrary([])
     with pytest.raises(MotionDataError, match="no such file"):

@@ -131,8 +131,9 @@ def torch_device(name: str) -> torch.device:
 
 def checkpoint_infos(args: TrainTrackerArgs) -> dict:
     task = dataclasses.asdict(args.task)
-    # How the physics is computed, not what is learned: a run may resume under other values.
-    for runtime_only in ("num_worlds", "device", "seed", "cpu_solver", "solver_iterations"):
+    # How the physics is computed and where episodes may start, not what the policy sees or is
+    # rewarded for: a run may resume under other values.
+    for runtime_only in ("num_worlds", "device", "seed", "cpu_solver", "solver_iterations", "max_start_overlap_m"):
         task.pop(runtime_only)
     return {"format": CHECKPOINT_FORMAT, "task": task, "ppo": dataclasses.asdict(args.ppo)}
 

@@ -18,11 +18,14 @@ VARIANTS=(
   "std035|--ppo.init-std 0.35"
   "std035_kl002|--ppo.init-std 0.35 --ppo.desired-kl 0.02"
   "std035_nopower|--ppo.init-std 0.35 --task.rewards.power-weight 0"
+  "std035_softpos|--ppo.init-std 0.35 --task.rewards.position-k 11"  # mjlab-like 0.3 m position std
 )
-if [ -n "${SWEEP_VARIANTS:-}" ]; then  # e.g. SWEEP_VARIANTS="base std035": only those
+if [ -n "${SWEEP_VARIANTS:-}" ]; then  # e.g. SWEEP_VARIANTS="base std035": only those (default: the first four)
   chosen=()
   for variant in "${VARIANTS[@]}"; do [[ " $SWEEP_VARIANTS " == *" ${variant%%|*} "* ]] && chosen+=("$variant"); done
   VARIANTS=("${chosen[@]}")
+else
+  VARIANTS=("${VARIANTS[@]:0:4}")
 fi
 log() { echo "[$(date +%T)] $*" >> /tmp/train_log.txt; }
 log "sweep: ${#VARIANTS[@]} variants x $MINUTES min"

@@ -50,3 +50,64 @@ def lowest_body_points_z(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, po
 def lowest_point_z(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, points_b: torch.Tensor, radius_b: torch.Tensor) -> torch.Tensor:
     """(...,) height (m) of the humanoid's lowest geometry point (arguments as lowest_body_points_z)."""
     return lowest_body_points_z(body_pos_w, body_quat_w, points_b, radius_b).amin(-1)
+
+
+def collision_capsules_b(config: HumanoidConfig = HumanoidConfig(), dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each body's geometry as one capsule: (24, 2, 3) segment ends in the body frame (m), (24,) radii (m).
+
+    Capsules are exact. A box becomes the capsule inscribed in it along its longest axis (radius:
+    its smallest half extent), so overlaps measured with these capsules never exceed the real ones."""
+    scale = config.body_scale
+    ends = torch.zeros(sk.NUM_BODIES, 2, 3, dtype=torch.float64)
+    radius = torch.zeros(sk.NUM_BODIES, dtype=torch.float64)
+    for body, geom in enumerate(sk.GEOMETRY):
+        if isinstance(geom, sk.BoxGeom):
+            half_extents = torch.tensor(geom.half_extents)
+            long_axis = int(half_extents.argmax())
+            radius[body] = half_extents.min() * scale
+            half_segment = torch.zeros(3, dtype=torch.float64)
+            half_segment[long_axis] = (half_extents[long_axis] - half_extents.min()) * scale
+            center = torch.tensor(geom.center) * scale
+            ends[body] = torch.stack([center - half_segment, center + half_segment])
+        else:
+            segment = torch.as_tensor(sk.BODY_OFFSETS[geom.toward_child]) * scale
+            ends[body] = torch.stack([segment * geom.start_fraction, segment * geom.end_fraction])
+            radius[body] = geom.radius * scale
+    return ends.to(dtype), radius.to(dtype)
+
+
+def segment_distance(start_a: torch.Tensor, end_a: torch.Tensor, start_b: torch.Tensor, end_b: torch.Tensor) -> torch.Tensor:
+    """(...) closest distance between segments a and b, each given by (..., 3) end points (broadcast).
+
+    The closest points are a(s) = start_a + s (end_a - start_a) and b(t) likewise, s, t in [0, 1]:
+    minimise over s for the unclamped optimum, clamp, then re-solve t and s on the clamped edge."""
+    direction_a, direction_b, offset = end_a - start_a, end_b - start_b, start_a - start_b
+    length2_a = (direction_a * direction_a).sum(-1)
+    length2_b = (direction_b * direction_b).sum(-1)
+    dot_ab = (direction_a * direction_b).sum(-1)
+    dot_a_offset = (direction_a * offset).sum(-1)
+    dot_b_offset = (direction_b * offset).sum(-1)
+    tiny = 1e-12
+    denominator = length2_a * length2_b - dot_ab * dot_ab
+    # Parallel segments (denominator 0): any s works; take 0.
+    s = torch.where(denominator > tiny, ((dot_ab * dot_b_offset - dot_a_offset * length2_b) / denominator.clamp_min(tiny)).clamp(0, 1), torch.zeros_like(denominator))
+    t = torch.where(length2_b > tiny, (dot_ab * s + dot_b_offset) / length2_b.clamp_min(tiny), torch.zeros_like(s))
+    t_clamped = t.clamp(0, 1)
+    s_on_edge = torch.where(length2_a > tiny, ((dot_ab * t_clamped - dot_a_offset) / length2_a.clamp_min(tiny)).clamp(0, 1), torch.zeros_like(s))
+    s = torch.where(t == t_clamped, s, s_on_edge)
+    closest_a = start_a + s[..., None] * direction_a
+    closest_b = start_b + t_clamped[..., None] * direction_b
+    return (closest_a - closest_b).norm(dim=-1)
+
+
+def partner_overlap(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, ends_b: torch.Tensor, radius_b: torch.Tensor) -> torch.Tensor:
+    """(N,) deepest overlap (m) between the two partners' capsules; <= 0 where they do not touch.
+
+    body_pos_w (N, 2, 24, 3), body_quat_w (N, 2, 24, 4) xyzw of both partners; ends_b (2, 24, 2, 3) and
+    radius_b (2, 24) from collision_capsules_b of each partner. All 24 x 24 body pairs are compared."""
+    quat = body_quat_w[..., None, :].expand(*body_quat_w.shape[:-1], 2, 4)
+    ends_w = body_pos_w[..., None, :] + quat_apply(quat, ends_b.expand(*quat.shape[:-1], 3))  # (N, 2, 24, 2, 3)
+    first, second = ends_w[:, 0, :, None], ends_w[:, 1, None, :]  # (N, 24, 1, 2, 3), (N, 1, 24, 2, 3)
+    distance = segment_distance(first[..., 0, :], first[..., 1, :], second[..., 0, :], second[..., 1, :])  # (N, 24, 24)
+    overlap = radius_b[0, :, None] + radius_b[1, None, :] - distance
+    return overlap.flatten(1).amax(-1)

@@ -79,6 +79,7 @@ class MotionLibrary:
             stacked = np.concatenate([np.swapaxes(getattr(clip, key), 0, 1) for clip in clips], axis=0)
             self.frames[key] = torch.as_tensor(stacked, device=self.device)
         self.set_weights(weights)
+        self._start_frames: torch.Tensor | None = None
 
     @classmethod
     def from_paths(cls, inputs: list[str | os.PathLike], device: str | torch.device = "cpu") -> MotionLibrary:
@@ -103,10 +104,36 @@ class MotionLibrary:
     def sample_clips(self, count: int, generator: torch.Generator | None = None) -> torch.Tensor:
         return torch.multinomial(self.weights, count, replacement=True, generator=generator)
 
+    def restrict_start_frames(self, allowed: torch.Tensor | None) -> None:
+        """Let sample_times start only at frames where ``allowed`` (total_frames,) bool holds; None: anywhere.
+
+        A clip none of whose frames is allowed keeps all of them, so that every clip can still start."""
+        if allowed is None:
+            self._start_frames = None
+            return
+        allowed = torch.as_tensor(allowed, dtype=torch.bool, device=self.device)
+        if allowed.shape != (self.total_frames,):
+            raise ValueError(f"allowed start frames must have shape ({self.total_frames},), got {tuple(allowed.shape)}")
+        clip_of_frame = torch.repeat_interleave(torch.arange(self.num_clips, device=self.device), self.clip_frames)
+        allowed_per_clip = torch.zeros(self.num_clips, dtype=torch.long, device=self.device).index_add_(0, clip_of_frame, allowed.long())
+        allowed = allowed | (allowed_per_clip == 0)[clip_of_frame]
+        self.start_frame_count = torch.zeros(self.num_clips, dtype=torch.long, device=self.device).index_add_(0, clip_of_frame, allowed.long())
+        self._start_frame_offset = torch.cumsum(self.start_frame_count, 0) - self.start_frame_count
+        self._start_frames = torch.nonzero(allowed).squeeze(-1)  # packed frame indices, sorted, so grouped by clip
+
     def sample_times(self, clip_ids: torch.Tensor, end_margin_s: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Uniform start times in [0, duration - end_margin_s] (clamped at 0)."""
+        """Uniform start times in [0, duration - end_margin_s] (clamped at 0).
+
+        After restrict_start_frames: a uniformly drawn allowed frame of each clip instead (its time,
+        clamped to the same span)."""
         span = (self.clip_duration_s[clip_ids] - end_margin_s).clamp_min(0.0)
-        return torch.rand(clip_ids.shape, device=self.device, generator=generator) * span
+        uniform = torch.rand(clip_ids.shape, device=self.device, generator=generator)
+        if self._start_frames is None:
+            return uniform * span
+        count = self.start_frame_count[clip_ids]
+        choice = torch.minimum((uniform * count).long(), count - 1)
+        frame = self._start_frames[self._start_frame_offset[clip_ids] + choice] - self.clip_start[clip_ids]
+        return torch.minimum(frame.float() / self.clip_fps[clip_ids], span)
 
     # ------------------------------------------------------------------------------------------
     def query(self, clip_ids: torch.Tensor, times_s: torch.Tensor) -> MotionState:

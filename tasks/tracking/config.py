@@ -16,6 +16,9 @@ Deviations from the project's tracker spec, and why:
 - The learning rate starts at 1e-4 and follows rsl-rl's adaptive schedule (KL target 0.01, bounds
   1e-5 to 1e-2), which can leave the spec's 2e-5 to 1e-4 band; ``--ppo.schedule fixed`` keeps it.
   rsl-rl logs the rate it uses (Loss/learning_rate).
+- Reference-state initialisation skips frames where the partners' retargeted bodies overlap by
+  more than 2 cm (2 to 26% of each salsa clip's frames): such a state is not physical, and the
+  contact solver's first step throws the partners apart.
 - Power penalty weight -0.0001 instead of -0.0005: early exploration draws ~1.5 kW per humanoid
   (measured on an H100 run), so -0.0005 made the per-step reward negative (-0.75 power vs at most
   +1 tracking) and an early termination the better deal for PPO.
@@ -55,6 +58,7 @@ class TrackingTaskConfig:
     termination_distance_m: float = 0.5
     max_episode_s: float = 10.0
     random_start: bool = True
+    max_start_overlap_m: float | None = 0.02  # RSI skips frames where the partners overlap more (EnvConfig)
     hard_motion_sampling: bool = True
     residual_actions: bool = True
     action_scale: float = 0.5
@@ -118,6 +122,7 @@ def make_tracking_env_config(task: TrackingTaskConfig = TrackingTaskConfig()) ->
         terminations=terminations,
         max_episode_s=task.max_episode_s,
         random_start=task.random_start,
+        max_start_overlap_m=task.max_start_overlap_m,
         hard_motion_sampling=task.hard_motion_sampling,
         residual_actions=task.residual_actions,
         action_scale=task.action_scale if task.residual_actions else float(torch.pi),
