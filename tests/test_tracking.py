@@ -266,12 +266,21 @@ def test_training_curve_summary_reads_a_killed_runs_scalars(tmp_path):
     lines.append({"tag": "Train/mean_reward", "value": 99.0, "step": 9})  # a resumed run repeats a step: later wins
     text = "\n".join(json.dumps(line) for line in lines) + '\n{"tag": "Train/mean_rew'  # killed mid-write
     (tmp_path / "scalars.jsonl").write_text(text)
-    summary = run_plot_training(PlotTrainingArgs(run=tmp_path, out=tmp_path / "curve.png", json=tmp_path / "curve.json"))
+    summary = run_plot_training(PlotTrainingArgs(runs=(tmp_path,), out=tmp_path / "curve.png", json=tmp_path / "curve.json"))
     assert summary["last_iteration"] == 9 and summary["max_mean_reward"] == 99.0
     assert [p["iteration"] for p in summary["mean_reward"]] == [0, 2, 5, 9]
     assert summary["env_steps_per_s_median"] == 106.0  # warm-up iterations 0-2 left out
     assert steady_steps_per_s(read_scalars(tmp_path), since_iteration=5) == 109.0  # resumed at 5: 5-7 left out, upper median of 108, 109
     assert (tmp_path / "curve.png").stat().st_size > 1000 and json.loads((tmp_path / "curve.json").read_text()) == summary
+
+    # Two runs in one figure: the summary is keyed by directory name; equal names cannot be told apart.
+    other = tmp_path / "variant"
+    other.mkdir()
+    (other / "scalars.jsonl").write_text("\n".join(json.dumps(line) for line in lines[:12]) + "\n")
+    both = run_plot_training(PlotTrainingArgs(runs=(tmp_path, other / "scalars.jsonl"), out=tmp_path / "both.png"))
+    assert set(both) == {tmp_path.name, "variant"} and both["variant"]["last_iteration"] == 3
+    with pytest.raises(ValueError, match="distinct"):
+        run_plot_training(PlotTrainingArgs(runs=(other, other), out=tmp_path / "same.png"))
 
     (tmp_path / "bad.jsonl").write_text('not json\n{"tag": "a", "value": 1, "step": 0}\n')
     with pytest.raises(ValueError, match="bad.jsonl:1"):

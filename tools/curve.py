@@ -1,6 +1,7 @@
 """`physreaction plot training`: a training run's curve as a picture and a JSON summary.
 
-Reads the ``scalars.jsonl`` that every training run writes (one {"tag", "value", "step"} object
+Several runs (e.g. the variants of a config sweep) go into one figure, one line each, so that
+their curves compare iteration by iteration. Reads the ``scalars.jsonl`` that every training run writes (one {"tag", "value", "step"} object
 per line, see envs.rsl_rl_env.ScalarLogWriter), so it works without TensorBoard and on a run that
 is still going.
 """
@@ -19,19 +20,20 @@ from reaction.io.files import atomic_path, atomic_write_text
 REWARD_TAG = "Train/mean_reward"
 EPISODE_LENGTH_TAG = "Train/mean_episode_length"
 THROUGHPUT_TAG = "Perf/total_fps"
+TERMINATION_TAG = "Termination/far_from_reference"
 WARMUP_ITERATIONS = 3
 """iterations left out of the steady-state throughput: the first ones compile kernels and capture graphs"""
 
 
 @dataclass
 class PlotTrainingArgs:
-    """Plot mean reward, episode length and env steps/s over iterations; summarise them as JSON."""
+    """Plot mean reward, episode length, early terminations and env steps/s over iterations; summarise them as JSON."""
 
-    run: Annotated[Path, tyro.conf.Positional]
-    """a training log directory, or its scalars.jsonl"""
+    runs: Annotated[tuple[Path, ...], tyro.conf.Positional]
+    """training log directories, or their scalars.jsonl files; several: one line each"""
     out: Path = Path("training_curve.png")
     json: Path | None = None
-    """also write the summary here"""
+    """also write the summary here (several runs: an object keyed by run name)"""
 
 
 def read_scalars(path: Path) -> dict[str, list[tuple[int, float]]]:
@@ -88,20 +90,33 @@ def summarize_curve(series: dict[str, list[tuple[int, float]]]) -> dict:
     }
 
 
-def plot_curve(series: dict[str, list[tuple[int, float]]], out: Path, title: str) -> Path:
+def run_name(path: Path) -> str:
+    """A run's label: its log directory's name."""
+    return (path.parent if path.name == "scalars.jsonl" else path).name
+
+
+def plot_curves(runs: dict[str, dict[str, list[tuple[int, float]]]], out: Path, title: str) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = [(REWARD_TAG, "mean episode reward"), (EPISODE_LENGTH_TAG, "mean episode length (steps)"), (THROUGHPUT_TAG, "env steps / s")]
-    figure, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.6))
+    panels = [
+        (REWARD_TAG, "mean episode reward"),
+        (EPISODE_LENGTH_TAG, "mean episode length (steps)"),
+        (TERMINATION_TAG, "early terminations per world-step"),
+        (THROUGHPUT_TAG, "env steps / s"),
+    ]
+    figure, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.6))
     for axis, (tag, label) in zip(axes, panels):
-        points = series.get(tag, [])
-        axis.plot([p[0] for p in points], [p[1] for p in points], linewidth=1.2)
+        for name, series in runs.items():
+            points = series.get(tag, [])
+            axis.plot([p[0] for p in points], [p[1] for p in points], linewidth=1.2, label=name)
         axis.set_xlabel("PPO iteration")
         axis.set_title(label)
         axis.grid(alpha=0.3)
+    if len(runs) > 1:
+        axes[0].legend(fontsize=8)
     figure.suptitle(title)
     figure.tight_layout()
     with atomic_path(out) as tmp:
@@ -111,9 +126,16 @@ def plot_curve(series: dict[str, list[tuple[int, float]]], out: Path, title: str
 
 
 def run_plot_training(args: PlotTrainingArgs) -> dict:
-    series = read_scalars(args.run)
-    summary = summarize_curve(series)
-    plot_curve(series, args.out, f"tracker training: {args.run}")
+    """One run: its summary. Several: {run name: summary}."""
+    if not args.runs:
+        raise ValueError("give at least one training run")
+    names = [run_name(path) for path in args.runs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"runs must have distinct directory names to be told apart, got {names}")
+    runs = {name: read_scalars(path) for name, path in zip(names, args.runs)}
+    summaries = {name: summarize_curve(series) for name, series in runs.items()}
+    summary = summaries[names[0]] if len(names) == 1 else summaries
+    plot_curves(runs, args.out, f"tracker training: {', '.join(map(str, args.runs))}")
     print(json.dumps(summary, indent=2))
     if args.json is not None:
         atomic_write_text(args.json, json.dumps(summary, indent=2) + "\n")
