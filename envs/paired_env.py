@@ -46,12 +46,12 @@ class EnvConfig:
     residual_actions: bool = False  # offset = the reference's next joint angles (else 0: absolute targets)
     max_episode_s: float = 10.0
     random_start: bool = True  # RSI at a random clip time; False: every episode starts at t = 0
-    hard_motion_sampling: bool = True
     max_start_overlap_m: float | None = 0.02
     """RSI starts only at clip frames where the partners' reference bodies overlap by at most this
-    much (inscribed capsules; None: anywhere). Retargeting to our body shapes leaves the partners
-    of some salsa frames 2 to 13 cm inside each other; started there, the contact solver pushes
-    them apart with up to 26 kN in the first step."""
+    much (inscribed capsules; None: anywhere; set on the library through restrict_start_frames).
+    Retargeting to our body shapes leaves the partners of some salsa frames 2 to 13 cm inside each
+    other; started there, the contact solver pushes them apart with up to 26 kN in the first step."""
+    hard_motion_sampling: bool = True
     hard_motion_floor: float = 0.05  # weight floor so that easy clips keep being seen
     hard_motion_decay: float = 0.999
     """per control step: the failure statistics forget with a time constant of ~1000 steps"""

@@ -1,1 +1,2 @@
-"""Metrics: tracking errors (PHC definitions), motion features, ground and interpenetration."""
+"""Metrics: tracking errors (PHC definitions, tracking.py). How deep the partners' bodies overlap is
+reaction.humanoid.geometry.partner_overlap."""

@@ -117,8 +117,8 @@ class MotionLibrary:
         clip_of_frame = torch.repeat_interleave(torch.arange(self.num_clips, device=self.device), self.clip_frames)
         allowed_per_clip = torch.zeros(self.num_clips, dtype=torch.long, device=self.device).index_add_(0, clip_of_frame, allowed.long())
         allowed = allowed | (allowed_per_clip == 0)[clip_of_frame]
-        self.start_frame_count = torch.zeros(self.num_clips, dtype=torch.long, device=self.device).index_add_(0, clip_of_frame, allowed.long())
-        self._start_frame_offset = torch.cumsum(self.start_frame_count, 0) - self.start_frame_count
+        self._start_frame_count = torch.zeros(self.num_clips, dtype=torch.long, device=self.device).index_add_(0, clip_of_frame, allowed.long())
+        self._start_frame_offset = torch.cumsum(self._start_frame_count, 0) - self._start_frame_count
         self._start_frames = torch.nonzero(allowed).squeeze(-1)  # packed frame indices, sorted, so grouped by clip
 
     def sample_times(self, clip_ids: torch.Tensor, end_margin_s: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -130,7 +130,7 @@ class MotionLibrary:
         uniform = torch.rand(clip_ids.shape, device=self.device, generator=generator)
         if self._start_frames is None:
             return uniform * span
-        count = self.start_frame_count[clip_ids]
+        count = self._start_frame_count[clip_ids]
         choice = torch.minimum((uniform * count).long(), count - 1)
         frame = self._start_frames[self._start_frame_offset[clip_ids] + choice] - self.clip_start[clip_ids]
         return torch.minimum(frame.float() / self.clip_fps[clip_ids], span)
