@@ -35,8 +35,13 @@ class RetargetConfig:
     adam_iterations: int = 150
     lbfgs_iterations: int = 300
     learning_rate: float = 0.05
-    smoothness_weight: float = 1e-3
-    pose_prior_weight: float = 1e-5
+    # Joint positions leave some rotations unseen (a neck's or collar's twist about its own bone),
+    # and Adam, blind to gradient scale, lets such angles wander: with 1e-3 / 1e-5, 38% of the
+    # frames of CMU salsa 60_01 had a joint turn more than 0.5 rad in 1/30 s (the neck's in 22%).
+    # These weights pin the unseen angles to smooth paths: 0.4% of the frames, at 29.6 mm instead
+    # of 28.9 mm mean position error.
+    smoothness_weight: float = 1e-1
+    pose_prior_weight: float = 1e-4
     device: str = "cpu"
 
 
