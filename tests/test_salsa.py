@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
 
+from reaction.math import quat_conjugate, quat_from_euler_xyz, quat_mul
 from reaction.motion.loaders.bvh_pairs import convert_bvh_group
 from reaction.motion.retarget import RetargetConfig
 from tools.data import pair_bvh_files
@@ -23,4 +25,10 @@ def test_all_salsa_pairs_convert_with_small_error_and_partners_in_one_frame(sals
         gap = np.abs(report.source_partner_distance_m - report.clip_partner_distance_m)
         assert gap.mean() < 0.03, report.summary()
         assert clip.body_pos_w[..., 2].min() > -0.05  # nobody sinks into the floor
+        # Rotations the joint positions do not show (a neck's twist) stay smooth: hardly a frame step
+        # turns a joint by more than 0.5 rad (15 rad/s); before the smoothing weights, 40% did.
+        local_quat = quat_from_euler_xyz(torch.from_numpy(clip.joint_angles).double().reshape(2, clip.num_frames, 23, 3))
+        step = quat_mul(quat_conjugate(local_quat[:, :-1]), local_quat[:, 1:])
+        turn = 2 * torch.atan2(step[..., :3].norm(dim=-1), step[..., 3].abs())
+        assert (turn > 0.5).any(-1).double().mean() < 0.02, clip.name
     assert np.mean(means) < 40.0
