@@ -1,9 +1,9 @@
 """`physreaction plot training`: a training run's curve as a picture and a JSON summary.
 
 Several runs (e.g. the variants of a config sweep) go into one figure, one line each, so that
-their curves compare iteration by iteration. Reads the ``scalars.jsonl`` that every training run writes (one {"tag", "value", "step"} object
-per line, see envs.rsl_rl_env.ScalarLogWriter), so it works without TensorBoard and on a run that
-is still going.
+their curves compare iteration by iteration. Reads the ``scalars.jsonl`` that every training run
+writes (one {"tag", "value", "step"} object per line, see envs.rsl_rl_env.ScalarLogWriter), so it
+works without TensorBoard and on a run that is still going.
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ def plot_curves(runs: dict[str, dict[str, list[tuple[int, float]]]], out: Path, 
     panels = [
         (REWARD_TAG, "mean episode reward"),
         (EPISODE_LENGTH_TAG, "mean episode length (steps)"),
-        (TERMINATION_TAG, "early terminations per world-step"),
+        (TERMINATION_TAG, "early terminations per humanoid step"),
         (THROUGHPUT_TAG, "env steps / s"),
     ]
     figure, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.6))
