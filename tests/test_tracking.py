@@ -93,6 +93,17 @@ def test_reset_puts_both_partners_exactly_in_the_reference_state(env):
     assert goal[..., :3].abs().max() < 0.15  # next frame is 1/30 s ahead
 
 
+def test_reference_state_initialisation_skips_frames_where_the_partners_overlap(env):
+    overlap = env.reference_partner_overlap()  # (frames,) m
+    limit = env.config.max_start_overlap_m
+    assert int((overlap > limit).sum()) == 38 + 8  # the high five's wrists, the push's hands on the chest
+    clip_ids = torch.arange(env.library.num_clips).repeat_interleave(500)
+    times = env.library.sample_times(clip_ids, generator=torch.Generator().manual_seed(0))
+    frames = env.library.clip_start[clip_ids] + (times * env.library.clip_fps[clip_ids]).round().long()
+    assert (overlap[frames] <= limit).all()
+    assert len(set(frames.tolist())) > 150  # still spread over the clips
+
+
 def test_reset_lifts_a_reference_pose_that_sinks_into_the_ground(env):
     from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 
