@@ -85,7 +85,7 @@ class PairedMotionEnv:
         self._collision_points_b = torch.stack([points for points, _ in geometry]).to(self.device)
         self._collision_radius_b = torch.stack([radius for _, radius in geometry]).to(self.device)
         self._reference: dict[int, MotionState] = {}
-        if config.max_start_overlap_m is not None:
+        if config.random_start and config.max_start_overlap_m is not None:  # only RSI draws start frames
             library.restrict_start_frames(self.reference_partner_overlap() <= config.max_start_overlap_m)
         self.reset_all()
 
