@@ -36,7 +36,7 @@ if [ -n "$SWEEP" ]; then
   cat > /tmp/job.sh <<SWEEPJOB
 #!/usr/bin/env bash
 export PYTHONPATH=/tmp/site:/tmp/pykit:/tmp/repo WARP_CACHE_PATH=/tmp/warp_cache
-export DEVICE=$DEVICE BENCH_ENVS=$NUM_ENVS SWEEP_ENVS=${SWEEP_ENVS:-2048} SWEEP_VARIANTS="${SWEEP_VARIANTS:-}"
+export DEVICE=$DEVICE BENCH_ENVS=$NUM_ENVS SWEEP_ENVS=${SWEEP_ENVS:-2048} SWEEP_VARIANTS="${SWEEP_VARIANTS:-}" SKIP_THROUGHPUT=${SKIP_THROUGHPUT:-}
 cd /tmp/repo
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > /tmp/results/gpu.txt 2>&1
 bash benchmarks/lent_gpu/sweep.sh $MINUTES $RESUME
