@@ -259,7 +259,14 @@ def test_grounding_stands_each_partner_on_the_floor_and_keeps_their_placement():
 
 
 def test_builtin_interactions_are_kinematically_plausible():
+    from reaction.humanoid.geometry import collision_capsules_b, partner_overlap
+
     feet = [sk.body_index(n) for n in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")]
+    ends_b, radius_b = collision_capsules_b()
+    capsules = (torch.stack([ends_b, ends_b]), torch.stack([radius_b, radius_b]))
+    # Deepest partner overlap (m) per clip, between bounds: hands grip or meet, a push presses on
+    # the chest, waves stay apart.
+    expected_overlap = {"approach_handshake": (0.0, 0.015), "high_five": (0.0, 0.015), "wave_and_wave_back": (-10.0, -0.5), "push_and_step_back": (0.0, 0.035)}
     for clip in builtin_clips():
         assert clip.num_persons == 2 and clip.duration_s > 3.0
         speed = np.linalg.norm(clip.body_lin_vel_w, axis=-1)
@@ -274,3 +281,10 @@ def test_builtin_interactions_are_kinematically_plausible():
         # Partners never overlap.
         distance = np.linalg.norm(clip.root_pos_w[0, :, :2] - clip.root_pos_w[1, :, :2], axis=-1)
         assert distance.min() > 0.5, clip.name
+        # Where hands meet, the collision geometry touches without passing through (m of overlap).
+        body_pos_w, body_quat_w = (torch.from_numpy(x).float().transpose(0, 1) for x in (clip.body_pos_w, clip.body_quat_w))
+        overlap = partner_overlap(body_pos_w, body_quat_w, *capsules)  # (frames,)
+        deepest, touching = float(overlap.max()), int((overlap > 0).sum())
+        low, high = expected_overlap[clip.name]
+        assert low < deepest < high, (clip.name, deepest)
+        assert (touching >= 15) == (low >= 0), (clip.name, touching)  # they touch for half a second or more

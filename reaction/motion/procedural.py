@@ -213,7 +213,9 @@ def _finish(name: str, description: str, actor: Person, reactor: Person, arms=No
 def approach_handshake() -> InteractionClip:
     frames = int(6.0 * FPS)
     actor = Person(frames, (0.0, 0.0), 0.0)
-    reactor = Person(frames, (2.8, 0.0), math.pi)
+    # 2.6 m apart, two steps each: they stop 0.87 m apart, where the outstretched hands meet (from
+    # 1.07 m they stayed 4 cm apart: the wrist targets are beyond an arm's reach, IK stops short).
+    reactor = Person(frames, (2.6, 0.0), math.pi)
     end_walk = actor.walk(0.3, 2)
     reactor.walk(0.5, 2)
 
@@ -222,7 +224,8 @@ def approach_handshake() -> InteractionClip:
         middle = 0.5 * (root_a + root_r)
         shake = 0.04 * np.sin(2 * np.pi * 2.5 * t)
         weight = window(t, end_walk + 0.1, end_walk + 2.6, ramp=0.6)
-        for person, side_offset in ((a, -0.05), (r, 0.05)):
+        # Wrists 7.2 cm apart sideways: the hands grip, their collision geometry at most 1 cm deep.
+        for person, side_offset in ((a, -0.036), (r, 0.036)):
             target = middle + np.array([-0.04 if person is a else 0.04, side_offset, 0.0])
             target[:, 2] = 1.05 + shake
             reach(person, "R", target, weight, root_a if person is a else root_r)
@@ -240,11 +243,16 @@ def high_five() -> InteractionClip:
         t = a.time
         middle = 0.5 * (root_a + root_r)
         meet = end_walk + 0.6
+        # Hands part before the arms come down: easing the joint angles back to the relaxed pose
+        # alone would sweep the hands through each other (3 cm deep).
+        pull_back = 0.25 * smoothstep((t - (meet + 0.5)) / 0.4)
         for person, root, side, delay in ((a, root_a, "R", 0.0), (r, root_r, "L", 0.25)):
-            weight = window(t, end_walk - 0.7 + delay, meet + 1.3, ramp=0.8)
+            weight = window(t, end_walk - 0.7 + delay, meet + 1.7, ramp=0.8)
             target = middle.copy()
             target[:, 2] = 1.55
-            target[:, 0] += -0.07 if person is a else 0.07
+            # Wrists 0.216 m apart: the hands' collision geometry touches (at most 6 mm deep) instead
+            # of overlapping 3 to 6 cm, which a simulation would resolve as a violent push.
+            target[:, 0] += (0.108 + pull_back) * (-1.0 if person is a else 1.0)
             target[:, 1] += -0.12
             reach(person, side, target, weight, root)
 
