@@ -8,7 +8,8 @@ cap in turn; the CUDA graph is re-captured for each. Per cap: humanoid control s
 (policy inference included, PPO update excluded), the solver iterations used per world-substep
 (mean, and the mean over steps of the batch maximum, which is what a GPU step waits for), the
 share of world-substeps that hit the cap, and the per-humanoid failure rate per step (does
-the cap change the physics the policy sees?).
+the cap change the physics the policy sees?). Every cap starts from the same reset states, with
+hard-motion sampling off, so that the failure rates compare.
 """
 
 from __future__ import annotations
@@ -46,7 +47,9 @@ def run(args: SolverIterationsArgs) -> dict:
 
     device = torch_device(args.device)
     saved = read_checkpoint(args.checkpoint)
-    task = TrackingTaskConfig.from_dict(saved["infos"]["task"], num_worlds=args.num_envs // 2, device=args.device)
+    # Fixed clip weights: hard-motion sampling would shift them towards the clips that failed under
+    # the caps timed earlier, so that later caps would face harder starts.
+    task = TrackingTaskConfig.from_dict(saved["infos"]["task"], num_worlds=args.num_envs // 2, device=args.device, hard_motion_sampling=False)
     env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(load_clips(args.motions, args.builtin), device=device))
     vec_env = PairedTrackingVecEnv(env)
     actor = build_actor(saved, vec_env.get_observations(), device, args.checkpoint)
@@ -73,6 +76,7 @@ def run(args: SolverIterationsArgs) -> dict:
     results = []
     for cap in args.caps:
         env.sim.set_solver_iterations(cap)
+        env.generator.manual_seed(task.seed)  # every cap starts from the same reset states
         vec_env.reset()
         rollout(args.warmup_steps, record=False)
         wp.synchronize_device(env.sim.device)

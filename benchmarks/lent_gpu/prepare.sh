@@ -10,11 +10,14 @@
 #      a returned warp_cache/ folder there; without it the kernels compile on the first step)
 #   3. carry ["outputs/salsa_clips", "outputs/pykit"]  bash benchmarks/lent_gpu/launch.sh stage
 #      (one call may carry 64 MiB with the tracked files: the clips and the last kit part do not fit together)
-#   4. carry [".gpu/3"]  bash benchmarks/lent_gpu/launch.sh MINUTES && bash /tmp/gpu_poll.sh 540
+#   4. carry [".gpu/3"]  bash benchmarks/lent_gpu/launch.sh MINUTES && bash /tmp/gpu_poll.sh 240
 #      (the training runs detached; MINUTES from the budget left: start, unpack and the first
 #      kernel compilation take about 5 minutes of it, 2 with a restored kernel cache; the GPU eval
 #      at the end of the job adds about 1)
-#   5. bash /tmp/gpu_poll.sh 570, until it prints ALL_DONE
+#   5. bash /tmp/gpu_poll.sh 240, until it prints ALL_DONE. Keep each poll short: a machine taken
+#      back for other work during a call returns nothing of that call, its whole wait still counts,
+#      and the detached job is gone with it (on 2026-12-15 a 560 s poll lost a 17-minute sweep);
+#      every poll that returns brings back what the job has written so far.
 # Each poll brings back tracker.pt, train_log.txt and results.tgz (see poll.sh), the last one also
 # the full checkpoint in parts. The job ends with eval_train.json and eval_held_out.json made on
 # the GPU (in results.tgz). If it was cut short, evaluate the tracker.pt here, on the CPU:
