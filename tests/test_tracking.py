@@ -237,6 +237,7 @@ def test_tracking_metrics_follow_phc_definitions():
     valid = torch.ones(T, N, dtype=torch.bool)
     metrics = tracking_metrics(sim, ref, valid)
     assert metrics["success"].tolist() == [True, False]
+    assert metrics["tracked_s"].tolist() == pytest.approx([5 / 30, 3 / 30])  # all 5 frames; frames 0-2 before the failure
     assert metrics["g_mpjpe_mm"][0].item() == pytest.approx(30.0, rel=1e-4)
     assert metrics["mpjpe_mm"][0].item() == pytest.approx(0.0, abs=1e-3)
     assert metrics["velocity_error_mm"][0].item() == pytest.approx(0.0, abs=1e-3)

@@ -135,7 +135,7 @@ def run_plot_training(args: PlotTrainingArgs) -> dict:
     runs = {name: read_scalars(path) for name, path in zip(names, args.runs)}
     summaries = {name: summarize_curve(series) for name, series in runs.items()}
     summary = summaries[names[0]] if len(names) == 1 else summaries
-    plot_curves(runs, args.out, f"tracker training: {', '.join(map(str, args.runs))}")
+    plot_curves(runs, args.out, f"tracker training: {', '.join(names)}")  # run names: no local paths in shared pictures
     print(json.dumps(summary, indent=2))
     if args.json is not None:
         atomic_write_text(args.json, json.dumps(summary, indent=2) + "\n")

@@ -326,7 +326,7 @@ def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str
     recorded = recorder.clips("tracked")
     sim_pos = torch.stack([torch.from_numpy(c.body_pos_w) for c in recorded], dim=2).permute(1, 2, 0, 3, 4).to(device)  # (T, W, 2, 24, 3)
     valid = torch.arange(steps + 1, device=device)[:, None] < frames[None, :]
-    metrics = tracking_metrics(sim_pos.flatten(1, 2), ref_pos.flatten(1, 2), valid.repeat_interleave(2, dim=1))
+    metrics = tracking_metrics(sim_pos.flatten(1, 2), ref_pos.flatten(1, 2), valid.repeat_interleave(2, dim=1), fps=1.0 / env.dt)
     for clip, rollout in zip(clips, recorded):
         rollout.name = f"{clip.name}_tracked"
         rollout.metadata.update({"reference": clip.name, "checkpoint": str(checkpoint)})
@@ -339,7 +339,7 @@ def _trim(clip: InteractionClip, frames: int) -> InteractionClip:
     return InteractionClip(**{k: getattr(clip, k)[:, :frames] for k in keys}, fps=clip.fps, name=clip.name, metadata=clip.metadata)
 
 
-METRIC_KEYS = ("g_mpjpe_mm", "mpjpe_mm", "accel_error_mm", "velocity_error_mm")
+METRIC_KEYS = ("tracked_s", "g_mpjpe_mm", "mpjpe_mm", "accel_error_mm", "velocity_error_mm")
 
 
 def summarize(rollout: TrackedRollout) -> dict:
@@ -353,12 +353,14 @@ def summarize(rollout: TrackedRollout) -> dict:
             "success": bool(metrics["success"][rows].all()),
             "success_per_person": [bool(v) for v in metrics["success"][rows]],
             **{k: float(metrics[k][rows].mean()) for k in METRIC_KEYS},
+            "tracked_fraction": float(metrics["tracked_s"][rows].mean()) * CANONICAL_FPS / clip.num_frames,
         })  # fmt: skip
     succeeded = metrics["success"]
     return {
         "clips": len(per_clip),
         "success_rate": sum(c["success"] for c in per_clip) / len(per_clip),
         "success_rate_per_person": float(succeeded.float().mean()),
+        "tracked_fraction": sum(c["tracked_fraction"] for c in per_clip) / len(per_clip),
         **{k: float(metrics[k].mean()) for k in METRIC_KEYS},
         # Errors over all humanoids include those that fell (metres off for the rest of the clip),
         # so they are also given over the successfully tracked humanoids alone.
