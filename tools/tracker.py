@@ -26,6 +26,9 @@ from tools.curve import read_scalars, steady_steps_per_s
 CHECKPOINT_FORMAT = "physreaction-tracker-1"
 OBSERVATION_HORIZON_STEPS = 2  # the goal observation reads the reference one step ahead
 RUNTIME_ONLY_PPO_KEYS = ("save_interval",)
+STEP_SIZE_PPO_KEYS = ("learning_rate", "schedule", "desired_kl")
+"""How large the PPO updates are, not what is learned: a resumed run may change them (to fine-tune at
+another rate); the checkpoint keeps the earlier values in ``infos["ppo_history"]``."""
 
 
 @dataclass
@@ -42,7 +45,8 @@ class TrainTrackerArgs:
     max_minutes: float | None = None
     """stop (with a checkpoint) once this much wall time has passed, even before max_iterations"""
     resume: Path | None = None
-    """checkpoint to continue from (its config must match)"""
+    """checkpoint to continue from: its task and PPO config must match, except the PPO step size
+    (learning rate, schedule, KL target), which a resumed run may change"""
     log_dir: Path = Path("runs/tracker")
     seed: int = 0
     task: TrackingTaskConfig = field(default_factory=TrackingTaskConfig)
@@ -83,7 +87,7 @@ def _rank() -> tuple[int, int]:
     return int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
 
 
-def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: str | None):
+def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: str | None, ppo_history: list[dict] | tuple = ()):
     from rsl_rl.runners import OnPolicyRunner
 
     from envs.paired_env import PairedMotionEnv
@@ -106,7 +110,7 @@ def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: 
         def save(self, path: str, infos: dict | None = None) -> None:
             saved = self.alg.save()
             saved["iter"] = self.current_learning_iteration
-            saved["infos"] = checkpoint_infos(args)
+            saved["infos"] = checkpoint_infos(args, ppo_history)
             with atomic_path(path) as tmp:
                 torch.save(saved, tmp)
 
@@ -129,13 +133,26 @@ def torch_device(name: str) -> torch.device:
     return torch.device("cuda", int(name.split(":")[1]) if ":" in name else 0) if name.startswith("cuda") else torch.device("cpu")
 
 
-def checkpoint_infos(args: TrainTrackerArgs) -> dict:
+def checkpoint_infos(args: TrainTrackerArgs, ppo_history: list[dict] | tuple = ()) -> dict:
+    """ppo_history: the step-size settings of earlier runs of this checkpoint, each with the
+    iteration up to which it was used (oldest first)."""
     task = dataclasses.asdict(args.task)
     # How the physics is computed and where episodes may start, not what the policy sees or is
     # rewarded for: a run may resume under other values.
     for runtime_only in ("num_worlds", "device", "seed", "cpu_solver", "solver_iterations", "max_start_overlap_m"):
         task.pop(runtime_only)
-    return {"format": CHECKPOINT_FORMAT, "task": task, "ppo": dataclasses.asdict(args.ppo)}
+    return {"format": CHECKPOINT_FORMAT, "task": task, "ppo": dataclasses.asdict(args.ppo), "ppo_history": list(ppo_history)}
+
+
+def _resumed_ppo_history(resumed: dict, args: TrainTrackerArgs) -> tuple[list[dict], bool]:
+    """The resumed checkpoint's history, extended where this run changes the step size; and whether it does."""
+    history = list(resumed["infos"].get("ppo_history", []))
+    saved = resumed["infos"]["ppo"]
+    wanted = dataclasses.asdict(args.ppo)
+    changed = any(saved[key] != wanted[key] for key in STEP_SIZE_PPO_KEYS)
+    if changed:
+        history.append({"until_iteration": int(resumed["iter"]), **{key: saved[key] for key in STEP_SIZE_PPO_KEYS}})
+    return history, changed
 
 
 def _check_compatible(infos: dict, args: TrainTrackerArgs, path: Path) -> None:
@@ -143,7 +160,7 @@ def _check_compatible(infos: dict, args: TrainTrackerArgs, path: Path) -> None:
     for key in ("task", "ppo"):
         saved = json.loads(json.dumps(infos[key]))
         wanted = json.loads(json.dumps(expected[key]))
-        for runtime_only in RUNTIME_ONLY_PPO_KEYS:  # how often to save does not change the experiment
+        for runtime_only in RUNTIME_ONLY_PPO_KEYS + STEP_SIZE_PPO_KEYS:  # they do not change the experiment
             saved.pop(runtime_only, None)
             wanted.pop(runtime_only, None)
         if saved != wanted:
@@ -157,19 +174,25 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
     clips = load_clips(args.motions, args.builtin)
     log_dir = str(args.log_dir) if rank == 0 else None
     resumed = read_checkpoint(args.resume) if args.resume is not None else None
+    ppo_history, step_size_changed = [], False
     if resumed is not None:
         # A resumed run must be the same experiment: refuse a checkpoint of another config.
         _check_compatible(resumed["infos"], args, args.resume)
+        ppo_history, step_size_changed = _resumed_ppo_history(resumed, args)
     if args.device.startswith("cuda"):
         # TF32 matmuls in the PPO update (Ampere and newer): the policy gradient's noise dwarfs their rounding.
         torch.backends.cuda.matmul.allow_tf32 = True
-    runner, env = _make_runner(args, clips, log_dir)
+    runner, env = _make_runner(args, clips, log_dir, ppo_history)
     if resumed is not None:
         # A full training checkpoint restores the optimizer too; the committed export (actor and
         # critic, half precision) continues with fresh Adam moments, which rebuild in a few updates.
         full = "optimizer_state_dict" in resumed
         parts = None if full else {"actor": True, "critic": True, "iteration": True}
         runner.load(str(args.resume), load_cfg=parts, map_location=str(env.device))
+        if step_size_changed:  # rsl-rl takes the rate from the restored optimizer: start from the new one
+            runner.alg.learning_rate = args.ppo.learning_rate
+            for group in runner.alg.optimizer.param_groups:
+                group["lr"] = args.ppo.learning_rate
         kind = "training checkpoint" if full else "export, fresh optimizer"
         print(f"resumed from {args.resume} ({kind}) at iteration {runner.current_learning_iteration}")
     first_iteration = runner.current_learning_iteration

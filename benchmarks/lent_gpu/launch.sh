@@ -3,7 +3,8 @@
 # (setsid) so that it outlives this device call.
 #   bash benchmarks/lent_gpu/launch.sh MINUTES [RESUME]
 # RESUME: checkpoint to continue from; default assets/tracker/in_progress/tracker.pt where it exists
-# (the committed run so far), 'none' for a fresh run.
+# (the committed run so far), 'none' for a fresh run. TRAIN_ARGS: more `train tracker` options, e.g.
+# TRAIN_ARGS="--ppo.desired-kl 0.02" (a resumed run may change the PPO step size, nothing else).
 #   bash benchmarks/lent_gpu/launch.sh stage   (only copy the carried clips and packages to /tmp)
 #   bash benchmarks/lent_gpu/launch.sh sweep MINUTES   (benchmarks and a config comparison instead, see sweep.sh)
 # The training goes through torchrun with one rank: issue 3's one-GPU run of the multi-GPU command line.
@@ -59,7 +60,7 @@ if [ -n "$RESUME" ] && [ -z "\${SKIP_SOLVER_BENCH:-}" ]; then
 fi
 python -m torch.distributed.run --standalone --nproc_per_node=1 -m tools.cli train tracker \
   --motions /tmp/salsa_clips/60_0{1..7}.npz --num-envs $NUM_ENVS --device $DEVICE --max-iterations 100000 \
-  --max-minutes $MINUTES --log-dir /tmp/tracker_run --ppo.save-interval 50 ${RESUME:+--resume $RESUME} > /tmp/train_log.txt 2>&1
+  --max-minutes $MINUTES --log-dir /tmp/tracker_run --ppo.save-interval 50 ${RESUME:+--resume $RESUME} ${TRAIN_ARGS:-} > /tmp/train_log.txt 2>&1
 echo "train exit \$?" >> /tmp/train_log.txt
 for f in tracker.pt train_summary.json scalars.jsonl train_config.json; do cp /tmp/tracker_run/\$f /tmp/results/; done
 # Evaluate on the GPU while it is here (the kernels are cached by now); the CPU eval afterwards is the fallback.
