@@ -160,9 +160,9 @@ def _check_compatible(infos: dict, args: TrainTrackerArgs, path: Path) -> None:
     for key in ("task", "ppo"):
         saved = json.loads(json.dumps(infos[key]))
         wanted = json.loads(json.dumps(expected[key]))
-        for runtime_only in RUNTIME_ONLY_PPO_KEYS + STEP_SIZE_PPO_KEYS:  # they do not change the experiment
-            saved.pop(runtime_only, None)
-            wanted.pop(runtime_only, None)
+        for may_differ in RUNTIME_ONLY_PPO_KEYS + STEP_SIZE_PPO_KEYS:  # they do not change the experiment
+            saved.pop(may_differ, None)
+            wanted.pop(may_differ, None)
         if saved != wanted:
             differences = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
             raise ValueError(f"{path}: checkpoint was trained with another {key} config (differs in: {', '.join(differences)})")
