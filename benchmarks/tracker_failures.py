@@ -5,7 +5,7 @@
 
 The training environment (random start times, early termination, resets) is stepped under the
 checkpoint's policy and, from the same reset states, under plain reference PD (zero residual
-actions), so that the two compare start for start. Hard-motion sampling is off: clips are drawn
+actions), so that the two compare start for start (later resets follow each one's failures). Hard-motion sampling is off: clips are drawn
 as the library weights them. A humanoid counts as touching its partner at a step when a partner
 contact force above 1 N acted on any of its bodies within the last ``contact_window`` steps; the
 failure rate is then split into touching and apart, which tells whether failures come from the
@@ -58,7 +58,7 @@ def run(args: TrackerFailuresArgs) -> dict:
     worlds, clip_count = env.num_worlds, len(clips)
 
     def rollout(policy: bool) -> dict:
-        env.generator.manual_seed(task.seed)  # both rollouts start from the same reset states
+        env.generator.manual_seed(task.seed)  # both rollouts start from the same states (later resets follow their failures)
         obs = env.reset_all()
         steps_since_contact = torch.full((worlds, 2), args.contact_window + 1, dtype=torch.long, device=device)
         failures = torch.zeros(2, device=device)  # [touching, apart]
