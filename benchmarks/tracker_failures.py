@@ -4,8 +4,8 @@
         --motions outputs/salsa_clips/60_0{1..7}.npz --num-envs 128 --steps 40 --json OUT.json
 
 The training environment (random start times, early termination, resets) is stepped under the
-checkpoint's policy and, from the same reset states, under plain reference PD (zero residual
-actions), so that the two compare start for start (later resets follow each one's failures). Hard-motion sampling is off: clips are drawn
+checkpoint's policy and, from the same first states, under plain reference PD (zero residual
+actions); later resets follow each one's failures. Hard-motion sampling is off: clips are drawn
 as the library weights them. A humanoid counts as touching its partner at a step when a partner
 contact force above 1 N acted on any of its bodies within the last ``contact_window`` steps; the
 failure rate is then split into touching and apart, which tells whether failures come from the
