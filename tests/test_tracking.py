@@ -193,6 +193,9 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     result = run_eval_tracker(EvalTrackerArgs(checkpoint=tmp_path / "run" / "tracker.pt", builtin=True))
     assert result["clips"] == 4 and 0.0 <= result["success_rate"] <= 1.0 and result["g_mpjpe_mm"] > 0
     assert result["successful_only"]["humanoids"] == round(8 * result["success_rate_per_person"])
+    for clip in result["per_clip"]:  # a clip tracked to its end counts its whole length
+        assert 0.0 < clip["tracked_fraction"] <= 1.0 + 1e-6
+        assert not clip["success"] or clip["tracked_fraction"] == pytest.approx(1.0)
 
     # The demo simulates both partners with a checkpoint and shows the reference as a ghost.
     from tools.cli import main

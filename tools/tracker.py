@@ -376,7 +376,7 @@ def summarize(rollout: TrackedRollout) -> dict:
             "success": bool(metrics["success"][rows].all()),
             "success_per_person": [bool(v) for v in metrics["success"][rows]],
             **{k: float(metrics[k][rows].mean()) for k in METRIC_KEYS},
-            "tracked_fraction": float(metrics["tracked_s"][rows].mean()) * CANONICAL_FPS / clip.num_frames,
+            "tracked_fraction": float(metrics["tracked_s"][rows].mean()) * clip.fps / clip.num_frames,
         })  # fmt: skip
     succeeded = metrics["success"]
     return {
