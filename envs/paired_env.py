@@ -52,9 +52,11 @@ class EnvConfig:
     Retargeting to our body shapes leaves the partners of some salsa frames 2 to 13 cm inside each
     other; started there, the contact solver pushes them apart with up to 26 kN in the first step."""
     hard_motion_sampling: bool = True
-    hard_motion_floor: float = 0.05  # weight floor so that easy clips keep being seen
+    """RSI draws start times where the policy fails: per one-second bin of every clip, failures
+    counted at the bin of the failure time (``MotionLibrary.sample_starts``)"""
+    hard_motion_uniform_fraction: float = 0.1  # share of starts drawn uniformly, so that every frame keeps being seen
     hard_motion_decay: float = 0.999
-    """per control step: the failure statistics forget with a time constant of ~1000 steps"""
+    """per control step: the failure counts forget with a time constant of ~1000 steps"""
     seed: int = 0
 
 
@@ -77,8 +79,7 @@ class PairedMotionEnv:
         self.clip_time = torch.zeros(W, device=self.device)  # reference time of the current state (s)
         self.episode_steps = torch.zeros(W, dtype=torch.long, device=self.device)
         self.actions = torch.zeros(W, HUMANOIDS_PER_WORLD, sk.NUM_DOFS, device=self.device)
-        self.clip_failures = torch.zeros(library.num_clips, device=self.device)
-        self.clip_episodes = torch.zeros(library.num_clips, device=self.device)
+        self.bin_failures = torch.zeros(library.num_bins, device=self.device)
         self.nan_resets = torch.zeros((), dtype=torch.long, device=self.device)
         # (H, 24, 8, 3) and (H, 24): the collision geometry of actor and reactor, for reset lifting.
         geometry = [collision_points_b(humanoid) for humanoid in (config.sim.actor, config.sim.reactor)]
@@ -131,15 +132,20 @@ class PairedMotionEnv:
 
     def reset(self, world_mask: torch.Tensor) -> None:
         """Reference-state initialisation of the worlds in ``world_mask`` (W,) bool, on device."""
-        new_clips = self.library.sample_clips(self.num_worlds, self.generator)
-        if self.config.random_start:
-            new_times = self.library.sample_times(new_clips, end_margin_s=2 * self.dt, generator=self.generator)
+        margin = 2 * self.dt
+        if self.config.random_start and self.config.hard_motion_sampling:
+            new_clips, new_times = self.library.sample_starts(
+                self.num_worlds, self.bin_failures, self.config.hard_motion_uniform_fraction, end_margin_s=margin, generator=self.generator
+            )
         else:
-            new_times = torch.zeros(self.num_worlds, device=self.device)
+            new_clips = self.library.sample_clips(self.num_worlds, self.generator)
+            if self.config.random_start:
+                new_times = self.library.sample_times(new_clips, end_margin_s=margin, generator=self.generator)
+            else:
+                new_times = torch.zeros(self.num_worlds, device=self.device)
         self.clip_ids = torch.where(world_mask, new_clips, self.clip_ids)
         self.clip_time = torch.where(world_mask, new_times, self.clip_time)
         self.episode_steps = torch.where(world_mask, torch.zeros_like(self.episode_steps), self.episode_steps)
-        self.clip_episodes.index_add_(0, self.clip_ids, world_mask.float())
         self._place_at_reference(world_mask)
 
     def _place_at_reference(self, world_mask: torch.Tensor) -> None:
@@ -219,22 +225,14 @@ class PairedMotionEnv:
         # The partner of a failed humanoid did not fail: its episode is cut short, so bootstrap it.
         time_out = world_done[:, None] & ~failed
         if self.config.hard_motion_sampling:
-            # Forget old episodes: the weights follow what the policy fails at now, not the
-            # failures of its first iterations (when every clip fails).
-            self.clip_failures.mul_(self.config.hard_motion_decay)
-            self.clip_episodes.mul_(self.config.hard_motion_decay)
-            self.clip_failures.index_add_(0, self.clip_ids, failed.any(-1).float())
-            self.library.weights = hard_motion_weights(self.clip_failures, self.clip_episodes, self.config.hard_motion_floor)
+            # Forget old failures: starts follow what the policy fails at now, not what it failed
+            # at in its first iterations (everywhere).
+            self.bin_failures.mul_(self.config.hard_motion_decay)
+            failure_bins = self.library.time_bins(self.clip_ids, self.clip_time)
+            self.bin_failures.index_add_(0, failure_bins, failed.any(-1).float())
         if auto_reset:
             self.reset(world_done)
         return self.observations(), reward, world_done, time_out, log
 
     def observations(self) -> dict[str, torch.Tensor]:
         return {group: torch.cat([term(self) for term in terms], dim=-1) for group, terms in self.config.observations.items()}
-
-
-def hard_motion_weights(clip_failures: torch.Tensor, clip_episodes: torch.Tensor, floor: float) -> torch.Tensor:
-    """PHC-style hard-motion mining: clip sampling probabilities (C,) in proportion to each
-    clip's (recent) failure rate plus ``floor``; ``clip_failures``, ``clip_episodes`` (C,)."""
-    weights = clip_failures / clip_episodes.clamp_min(1.0) + floor
-    return weights / weights.sum()

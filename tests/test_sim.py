@@ -43,13 +43,13 @@ def test_rest_pose_under_pd_stays_standing_for_two_seconds(sim):
 
 def test_changed_pd_target_moves_its_joint(sim):
     _reset_all(sim)
-    elbow_bend = sk.dof_slice("L_Elbow").start + 2  # z hinge bends the T-pose forearm forward
+    elbow_bend = sk.dof_slice("L_Elbow").start + 2  # z hinge: negative bends the left T-pose forearm forward
     target = sim.pd_target.clone()
-    target[0, 0, elbow_bend] = 1.2
+    target[0, 0, elbow_bend] = -1.2
     for _ in range(15):
         sim.step(target)
     moved = sim.joint_angles[0, 0, elbow_bend]
-    assert moved > 0.9, moved
+    assert moved < -0.9, moved
     # Everything else keeps its target: the same joint of the other humanoids did not move.
     assert sim.joint_angles[1:, :, elbow_bend].abs().max() < 0.05
     assert sim.joint_angles[0, 1, elbow_bend].abs() < 0.05

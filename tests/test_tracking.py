@@ -140,19 +140,24 @@ def test_nan_in_one_world_resets_that_world_only_and_is_counted(env):
     assert torch.isfinite(env.sim.body_pose_w).all()
 
 
-def test_hard_motion_sampling_favours_failing_clips_and_forgets_old_failures(env):
-    from envs.paired_env import hard_motion_weights
-
-    weights = hard_motion_weights(torch.tensor([9.0, 0.0]), torch.tensor([10.0, 10.0]), floor=0.1)
-    assert weights.tolist() == pytest.approx([1.0 / 1.1, 0.1 / 1.1])
+def test_start_times_follow_failures_per_time_bin_and_old_failures_fade(env):
+    library = env.library
+    failures = torch.zeros(library.num_bins)
+    hard_bin = int(library.clip_first_bin[1]) + 2  # seconds 2-3 of the second clip
+    failures[hard_bin] = 5.0
+    clip_ids, times = library.sample_starts(4000, failures, uniform_fraction=0.1, generator=torch.Generator().manual_seed(0))
+    in_hard_bin = (library.time_bins(clip_ids, times) == hard_bin).float().mean()
+    assert 0.85 < float(in_hard_bin) < 0.95  # 90% from the failing bin, plus its share of the uniform 10%
+    assert ((times >= 2.0) & (times < 3.0))[clip_ids == 1].float().mean() > 0.85
+    # With no failures recorded every allowed frame is equally likely: both clips, all over.
+    clip_ids, times = library.sample_starts(4000, torch.zeros(library.num_bins), generator=torch.Generator().manual_seed(1))
+    assert set(clip_ids.tolist()) == {0, 1} and float(times.max()) > 3.0
     env.start_clips(torch.tensor([0, 1]))
-    env.clip_failures.fill_(10.0)
-    env.clip_episodes.fill_(10.0)
+    env.bin_failures.fill_(10.0)
     env.step(torch.zeros(2, 2, NUM_DOFS))  # from the reference state nobody fails in one step
     decay = env.config.hard_motion_decay
     assert 0.0 < decay < 1.0
-    assert torch.allclose(env.clip_failures, torch.full((2,), 10.0 * decay))
-    assert torch.allclose(env.library.weights, hard_motion_weights(env.clip_failures, env.clip_episodes, env.config.hard_motion_floor))
+    assert torch.allclose(env.bin_failures, torch.full((library.num_bins,), 10.0 * decay))
 
 
 def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_path):
@@ -181,7 +186,7 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     assert run_train_tracker(resumed) == 0
     saved = torch.load(tmp_path / "run2" / "model_final.pt", weights_only=False)
     assert saved["infos"]["ppo"]["learning_rate"] == 3e-4 and saved["optimizer_state_dict"]["param_groups"][0]["lr"] == 3e-4
-    assert saved["infos"]["ppo_history"] == [{"until_iteration": 2, "learning_rate": 1e-4, "schedule": "adaptive", "desired_kl": 0.01}]
+    assert saved["infos"]["ppo_history"] == [{"until_iteration": 2, "learning_rate": 1e-3, "schedule": "adaptive", "desired_kl": 0.01}]
     # ... also from the small export that gets committed (actor and critic, no optimizer state).
     from_export = dataclasses.replace(resumed, log_dir=tmp_path / "run4", resume=tmp_path / "run" / "tracker.pt")
     assert run_train_tracker(from_export) == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal
@@ -100,7 +101,9 @@ def run_convert(args: ConvertArgs) -> int:
             tqdm.write(f"skipped: {error}")
             continue
         out = clip.save(args.output / f"{clip.name}.npz")
-        entry = {"name": clip.name, "file": str(out), "frames": clip.num_frames, "persons": clip.num_persons}
+        entry = {"name": clip.name, "file": str(out), "frames": clip.num_frames, "persons": clip.num_persons, "joint_motion": clip.joint_motion()}
+        for warning in clip.joint_motion_warnings():
+            tqdm.write(f"warning: {clip.name}: {warning}")
         if quality is not None:
             entry.update(quality)
             tqdm.write(f"{clip.name}: mean {entry['mean_error_mm']:.1f} mm, max {entry['max_error_mm']:.1f} mm")
@@ -144,7 +147,10 @@ def _expand(inputs) -> list[Path]:
 
 def run_info(args: InfoArgs) -> int:
     for path in args.files:
-        print(json.dumps({"file": str(path), **InteractionClip.load(path).describe()}, indent=2))
+        clip = InteractionClip.load(path)
+        print(json.dumps({"file": str(path), **clip.describe()}, indent=2))
+        for warning in clip.joint_motion_warnings():
+            print(f"warning: {clip.name}: {warning}", file=sys.stderr)
     return 0
 
 

@@ -25,13 +25,21 @@ class HumanoidConfig:
 
     body_scale: float = 1.0
     friction: float = 1.0
-    joint_range_rad: float = float(np.pi)
+    anatomical_limits: bool = True
+    """hinge limits from ``skeleton.DOF_LOWER_RAD`` / ``DOF_UPPER_RAD``; False: +-pi on every hinge"""
 
     def __post_init__(self) -> None:
         if not (0.3 <= self.body_scale <= 3.0):
             raise ValueError(f"body_scale must be within [0.3, 3.0], got {self.body_scale}")
         if self.friction <= 0:
             raise ValueError(f"friction must be positive, got {self.friction}")
+
+
+def joint_range(config: HumanoidConfig, dof: int) -> tuple[float, float]:
+    """(lower, upper) limit in radians of hinge ``dof``."""
+    if not config.anatomical_limits:
+        return -float(np.pi), float(np.pi)
+    return float(sk.DOF_LOWER_RAD[dof]), float(sk.DOF_UPPER_RAD[dof])
 
 
 def _vec(values) -> str:
@@ -63,10 +71,10 @@ def _body_xml(body: int, config: HumanoidConfig, prefix: str, root_pos: np.ndarr
     if body == 0:
         lines.append(f'{pad}  <freejoint name="{prefix}{name}_root"/>')
     else:
-        r = config.joint_range_rad
         for axis, axis_vec in zip("xyz", ("1 0 0", "0 1 0", "0 0 1")):
+            lower, upper = joint_range(config, 3 * (body - 1) + "xyz".index(axis))
             lines.append(
-                f'{pad}  <joint name="{prefix}{name}_{axis}" type="hinge" axis="{axis_vec}" range="{-r:.6g} {r:.6g}" '
+                f'{pad}  <joint name="{prefix}{name}_{axis}" type="hinge" axis="{axis_vec}" range="{lower:.6g} {upper:.6g}" '
                 f'armature="{sk.ARMATURE:g}" limited="true"/>'
             )
     lines.append(f"{pad}  {_geom_xml(body, config, prefix)}")

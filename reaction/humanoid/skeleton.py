@@ -110,6 +110,44 @@ DOF_DAMPING = np.repeat([_gains_for(n)[1] for n in BODY_NAMES[1:]], 3).astype(np
 EFFORT_LIMIT_NM = 500.0
 ARMATURE = 0.02
 
+# Anatomical hinge ranges in degrees, (lower, upper) for the x, y, z hinge of each left-side or
+# central body (axes as in the rest pose: x forward, y left, z up). They follow human joint
+# mobility loosely and serve two ends: retargeting keeps its solution inside them (the XYZ
+# decomposition has a second, non-anatomical solution (a + pi, pi - b, c + pi) that an
+# unconstrained IK can drift into, e.g. an ankle at -2.96 rad flipping to +3.10), and the
+# simulated humanoid uses them as joint limits. Middle (y) hinges stay within +-100 deg, which
+# excludes that second solution everywhere except within 10 deg of gimbal lock.
+_LEFT_AND_CENTRAL_RANGES_DEG: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = {
+    "L_Hip": ((-45, 80), (-150, 45), (-60, 60)),  # y < 0: flexion (thigh forward)
+    "L_Knee": ((-15, 15), (-10, 165), (-25, 25)),  # y > 0: flexion (shin backward)
+    "L_Ankle": ((-35, 35), (-50, 70), (-35, 35)),  # y < 0: dorsiflexion (toes up)
+    "L_Toe": ((-20, 20), (-70, 45), (-20, 20)),
+    "Torso": ((-35, 35), (-35, 50), (-40, 40)),  # y > 0: bending forward
+    "Spine": ((-35, 35), (-35, 50), (-40, 40)),
+    "Chest": ((-35, 35), (-35, 50), (-40, 40)),
+    "Neck": ((-45, 45), (-50, 60), (-60, 60)),
+    "Head": ((-40, 40), (-45, 45), (-60, 60)),
+    "L_Thorax": ((-25, 45), (-30, 30), (-35, 25)),  # x > 0: shrug
+    "L_Shoulder": ((-180, 180), (-100, 100), (-180, 180)),  # x: raise the arm sideways; y: twist
+    "L_Elbow": ((-30, 30), (-100, 100), (-160, 10)),  # z < 0: flexion; y: forearm twist
+    "L_Wrist": ((-60, 60), (-90, 90), (-80, 80)),
+    "L_Hand": ((-40, 40), (-40, 40), (-40, 40)),
+}  # fmt: skip
+
+
+def _hinge_ranges_deg(name: str) -> tuple[tuple[float, float], ...]:
+    """Ranges of a body's three hinges; right-side bodies mirror their left twin across the
+    sagittal (x-z) plane, which flips the sign of the x and z rotations."""
+    if name.startswith("R_"):
+        (x_lo, x_hi), y_range, (z_lo, z_hi) = _LEFT_AND_CENTRAL_RANGES_DEG["L_" + name[2:]]
+        return (-x_hi, -x_lo), y_range, (-z_hi, -z_lo)
+    return _LEFT_AND_CENTRAL_RANGES_DEG[name]
+
+
+# (69,) lower and upper hinge limits in radians, in DoF order.
+DOF_LOWER_RAD = np.radians([r[0] for n in BODY_NAMES[1:] for r in _hinge_ranges_deg(n)]).astype(np.float32)
+DOF_UPPER_RAD = np.radians([r[1] for n in BODY_NAMES[1:] for r in _hinge_ranges_deg(n)]).astype(np.float32)
+
 DOF_NAMES: tuple[str, ...] = tuple(f"{name}_{axis}" for name in BODY_NAMES[1:] for axis in "xyz")
 
 # Bodies that early termination and success checks ignore (they legitimately deviate most).

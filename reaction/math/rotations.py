@@ -194,3 +194,13 @@ def quat_to_angular_velocity(q_prev: torch.Tensor, q_next: torch.Tensor, dt: flo
 def yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
     zeros = torch.zeros_like(yaw)
     return torch.stack([zeros, zeros, torch.sin(0.5 * yaw), torch.cos(0.5 * yaw)], dim=-1)
+
+
+def unwrap_angles(angles: torch.Tensor, dim: int = 1) -> torch.Tensor:
+    """Angles made continuous along ``dim``: every step is taken modulo 2 pi into [-pi, pi)
+    (numpy.unwrap's rule), so an angle that crosses +-pi keeps going instead of jumping by 2 pi."""
+    steps = angles.diff(dim=dim)
+    wrapped = torch.remainder(steps + torch.pi, 2 * torch.pi) - torch.pi
+    correction = torch.cumsum(wrapped - steps, dim=dim)
+    first = angles.narrow(dim, 0, 1)
+    return torch.cat([first, angles.narrow(dim, 1, angles.shape[dim] - 1) + correction], dim=dim)

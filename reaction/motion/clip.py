@@ -204,13 +204,52 @@ class InteractionClip:
         if self.num_persons == 2:
             distance = np.linalg.norm(pelvis[0, :, :2] - pelvis[1, :, :2], axis=-1)
             info["partner_distance_m"] = {"min": float(distance.min()), "mean": float(distance.mean()), "max": float(distance.max())}
+        info["joint_motion"] = self.joint_motion()
         info.update({k: v for k, v in self.metadata.items() if isinstance(v, (str, int, float, bool, list))})
         return info
+
+    def joint_motion(self) -> dict:
+        """How the hinge angles move: the largest frame-to-frame jump (rad) and joint speed
+        (rad/s), with the DoF and frame where each occurs, and how many hinge values lie outside
+        the humanoid's anatomical range (by more than 1 mrad). A jump near 2 pi is a wrapped angle;
+        a jump over ``MAX_JOINT_JUMP_RAD`` is no human motion at 30 fps and no tracker follows it."""
+        angles = self.joint_angles.astype(np.float64)
+        jump = np.abs(np.diff(angles, axis=1)) if self.num_frames > 1 else np.zeros((self.num_persons, 1, sk.NUM_DOFS))
+        person, frame, dof = np.unravel_index(int(jump.argmax()), jump.shape)
+        speed = np.abs(self.joint_velocities)
+        speed_at = np.unravel_index(int(speed.argmax()), speed.shape)
+        outside = (angles < sk.DOF_LOWER_RAD - 1e-3) | (angles > sk.DOF_UPPER_RAD + 1e-3)
+        return {
+            "max_jump_rad": round(float(jump.max()), 4),
+            "max_jump_at": {"person": int(person), "frame": int(frame), "dof": sk.DOF_NAMES[dof]},
+            "max_speed_rad_s": round(float(speed.max()), 3),
+            "max_speed_dof": sk.DOF_NAMES[int(speed_at[2])],
+            "frame_steps_over_jump_limit": int((jump > MAX_JOINT_JUMP_RAD).sum()),
+            "values_outside_range": int(outside.sum()),
+        }
+
+    def joint_motion_warnings(self) -> list[str]:
+        """Human-readable problems found by ``joint_motion`` (empty when the clip is fine)."""
+        motion = self.joint_motion()
+        warnings = []
+        if motion["frame_steps_over_jump_limit"]:
+            at = motion["max_jump_at"]
+            warnings.append(
+                f"{motion['frame_steps_over_jump_limit']} frame steps turn a hinge by more than {MAX_JOINT_JUMP_RAD:g} rad "
+                f"(largest {motion['max_jump_rad']:.2f} rad: {at['dof']} of person {at['person']} at frame {at['frame']})"
+            )
+        if motion["values_outside_range"]:
+            warnings.append(f"{motion['values_outside_range']} hinge values lie outside the humanoid's anatomical range")
+        return warnings
 
     def person(self, index: int) -> InteractionClip:
         """A one-person clip of person ``index``."""
         arrays = {key: getattr(self, key)[index : index + 1] for key in _ARRAYS}
         return InteractionClip(**arrays, fps=self.fps, name=f"{self.name}#{index}", metadata=dict(self.metadata))
+
+
+MAX_JOINT_JUMP_RAD = 1.0
+"""A hinge turning more than this in one frame (30 rad/s at 30 fps) is flagged by ``data convert``."""
 
 
 def _finite_difference(values: torch.Tensor, dt: float) -> torch.Tensor:

@@ -20,6 +20,7 @@ from reaction.motion.errors import MotionDataError
 
 _BLENDED = ("root_pos_w", "body_pos_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities")
 _SLERPED = ("root_quat_w", "body_quat_w")
+START_BIN_S = 1.0
 
 
 @dataclass
@@ -80,6 +81,18 @@ class MotionLibrary:
             self.frames[key] = torch.as_tensor(stacked, device=self.device)
         self.set_weights(weights)
         self._start_frames: torch.Tensor | None = None
+        self._start_allowed = torch.ones(self.total_frames, dtype=torch.bool, device=self.device)
+        # Time bins of START_BIN_S per clip, numbered across the library: start-time sampling by
+        # failures works on them (see sample_starts).
+        clip_of_frame = torch.repeat_interleave(torch.arange(self.num_clips, device=self.device), self.clip_frames)
+        frame_in_clip = torch.arange(self.total_frames, device=self.device) - self.clip_start[clip_of_frame]
+        bin_in_clip = (frame_in_clip.float() / self.clip_fps[clip_of_frame] / START_BIN_S).long()
+        bins_per_clip = torch.zeros(self.num_clips, dtype=torch.long, device=self.device).scatter_reduce_(0, clip_of_frame, bin_in_clip + 1, "amax")
+        self.clip_first_bin = torch.cumsum(bins_per_clip, 0) - bins_per_clip
+        self.num_bins = int(bins_per_clip.sum())
+        self.frame_bin = self.clip_first_bin[clip_of_frame] + bin_in_clip
+        self.frame_clip = clip_of_frame
+        self.frame_time_s = frame_in_clip.float() / self.clip_fps[clip_of_frame]
 
     @classmethod
     def from_paths(cls, inputs: list[str | os.PathLike], device: str | torch.device = "cpu") -> MotionLibrary:
@@ -110,6 +123,7 @@ class MotionLibrary:
         A clip none of whose frames is allowed keeps all of them, so that every clip can still start."""
         if allowed is None:
             self._start_frames = None
+            self._start_allowed = torch.ones(self.total_frames, dtype=torch.bool, device=self.device)
             return
         allowed = torch.as_tensor(allowed, dtype=torch.bool, device=self.device)
         if allowed.shape != (self.total_frames,):
@@ -120,6 +134,7 @@ class MotionLibrary:
         self._start_frame_count = torch.zeros(self.num_clips, dtype=torch.long, device=self.device).index_add_(0, clip_of_frame, allowed.long())
         self._start_frame_offset = torch.cumsum(self._start_frame_count, 0) - self._start_frame_count
         self._start_frames = torch.nonzero(allowed).squeeze(-1)  # packed frame indices, sorted, so grouped by clip
+        self._start_allowed = allowed
 
     def sample_times(self, clip_ids: torch.Tensor, end_margin_s: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
         """Uniform start times in [0, duration - end_margin_s] (clamped at 0).
@@ -134,6 +149,38 @@ class MotionLibrary:
         choice = torch.minimum((uniform * count).long(), count - 1)
         frame = self._start_frames[self._start_frame_offset[clip_ids] + choice] - self.clip_start[clip_ids]
         return torch.minimum(frame.float() / self.clip_fps[clip_ids], span)
+
+    def time_bins(self, clip_ids: torch.Tensor, times_s: torch.Tensor) -> torch.Tensor:
+        """(N,) library-wide index of the START_BIN_S time bin that ``times_s`` falls in."""
+        frame = (times_s * self.clip_fps[clip_ids]).long().clamp(min=torch.zeros_like(clip_ids), max=self.clip_frames[clip_ids] - 1)
+        return self.frame_bin[self.clip_start[clip_ids] + frame]
+
+    def sample_starts(
+        self,
+        count: int,
+        bin_failures: torch.Tensor,
+        uniform_fraction: float = 0.1,
+        end_margin_s: float = 0.0,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Start (clip ids, times) for ``count`` episodes, drawn where the policy fails.
+
+        A start frame is drawn with probability ``uniform_fraction`` uniformly over all allowed
+        frames, else from a time bin chosen in proportion to ``bin_failures`` (num_bins,) (recent
+        failure counts) and uniformly within it. With no failures recorded it is uniform over frames.
+        Per-clip failure rates cannot tell apart the segments of long clips whose every episode fails
+        somewhere; bins of one second can (mjlab's adaptive sampling)."""
+        valid = self._start_allowed & (self.frame_time_s <= (self.clip_duration_s - end_margin_s).clamp_min(0.0)[self.frame_clip])
+        valid = valid | (self.frame_time_s == 0)  # every clip keeps a start
+        frame_weight = valid.float()
+        frames_per_bin = torch.zeros(self.num_bins, device=self.device).index_add_(0, self.frame_bin, frame_weight)
+        failures = bin_failures.clamp_min(0.0) * (frames_per_bin > 0)
+        total_failures = failures.sum()
+        failure_share = torch.where(total_failures > 0, failures / total_failures.clamp_min(1e-12), frames_per_bin / frames_per_bin.sum())
+        per_frame = (1.0 - uniform_fraction) * failure_share[self.frame_bin] / frames_per_bin.clamp_min(1.0)[self.frame_bin]
+        per_frame = frame_weight * (per_frame + uniform_fraction / frame_weight.sum())
+        frames = torch.multinomial(per_frame, count, replacement=True, generator=generator)
+        return self.frame_clip[frames], self.frame_time_s[frames]
 
     # ------------------------------------------------------------------------------------------
     def query(self, clip_ids: torch.Tensor, times_s: torch.Tensor) -> MotionState:

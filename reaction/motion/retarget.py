@@ -3,9 +3,14 @@
 All persons and frames of a clip are solved at once (one batch) on CPU or GPU. The objective is
 
     sum_k w_k |FK_k(q_t) - x_{k,t}|^2  +  lambda_s |q_{t+1} - 2 q_t + q_{t-1}|^2  +  lambda_p |q_t|^2
+        +  lambda_r |max(q_t - q_max, 0) + max(q_min - q_t, 0)|^2
 
 over root position, root rotation (6D) and the 69 hinge angles, minimised with Adam then L-BFGS; the root
-rotation starts from a Kabsch fit of the trunk joints, which makes the problem well conditioned.
+rotation starts from a Kabsch fit of the trunk joints, which makes the problem well conditioned. The
+last term keeps every hinge inside its anatomical range (``skeleton.DOF_LOWER_RAD`` / ``UPPER``):
+without it the IK drifts into the XYZ decomposition's second solution, e.g. an ankle at +-3 rad.
+The angles stay continuous in time (never wrapped into +-pi), so their finite differences are the
+joint speeds.
 """
 
 from __future__ import annotations
@@ -42,6 +47,8 @@ class RetargetConfig:
     # of 28.9 mm mean position error.
     smoothness_weight: float = 1e-1
     pose_prior_weight: float = 1e-4
+    # A hinge 0.1 rad past its range costs as much as a 3 cm position error on a matched joint.
+    joint_range_weight: float = 10.0
     device: str = "cpu"
 
 
@@ -51,6 +58,7 @@ class RetargetResult:
     root_quat_w: torch.Tensor  # (P, T, 4)
     joint_angles: torch.Tensor  # (P, T, 69)
     joint_error_m: torch.Tensor  # (P, T, K) distance to each matched target
+    range_violation_rad: float = 0.0  # largest excess of a hinge over its range before clamping
 
 
 def scale_factor(source_rest: dict[str, np.ndarray], humanoid: HumanoidConfig = HumanoidConfig()) -> float:
@@ -95,6 +103,8 @@ def retarget_positions(
     weight = torch.tensor(weights, dtype=torch.float32, device=device)
     weight = weight / weight.mean()
     bodies = torch.tensor(body_indices, device=device)
+    lower = torch.as_tensor(sk.DOF_LOWER_RAD, device=device)
+    upper = torch.as_tensor(sk.DOF_UPPER_RAD, device=device)
 
     # Initial root: the pelvis target (or the centroid) and a Kabsch fit of the trunk bodies.
     rest = kinematics.rest_positions()
@@ -126,6 +136,9 @@ def retarget_positions(
             loss = loss + config.smoothness_weight * (acceleration**2).sum(-1).mean()
         if config.pose_prior_weight > 0:
             loss = loss + config.pose_prior_weight * (angles**2).sum(-1).mean()
+        if config.joint_range_weight > 0:
+            excess = (angles - upper).clamp(min=0) + (lower - angles).clamp(min=0)
+            loss = loss + config.joint_range_weight * (excess**2).sum(-1).mean()
         return loss
 
     # Adam gets every frame into the right basin; L-BFGS then converges the least squares tightly.
@@ -148,10 +161,12 @@ def retarget_positions(
     lbfgs.step(closure)
 
     with torch.no_grad():
+        # The soft range leaves hinges at most a few mrad outside; the clamp makes the limit exact.
+        violation = float(((angles - upper).clamp(min=0) + (lower - angles).clamp(min=0)).max())
+        angles.copy_(torch.maximum(torch.minimum(angles, upper), lower))
         root_quat = quat_from_matrix(rot6d_to_matrix(root_rot6d))
         joint_error = (positions() - targets).norm(dim=-1)
-        wrapped = torch.remainder(angles + torch.pi, 2 * torch.pi) - torch.pi
-    return RetargetResult(root_pos.detach(), root_quat, wrapped.detach(), joint_error)
+    return RetargetResult(root_pos.detach(), root_quat, angles.detach().clone(), joint_error, violation)
 
 
 def resample_linear(values: np.ndarray, source_fps: float, target_fps: float, axis: int = 0) -> np.ndarray:

@@ -43,13 +43,15 @@ DAZ = SkeletonMap(
     description="Daz-style BVH skeletons, e.g. the CMU salsa conversion (hip, abdomen, chest, lThigh, ...)",
     joints=_sided(
         {
-            # Daz's hip root sits ~10 cm from SMPL's pelvis joint: a weak hint only.
-            "Pelvis": ("hip", 0.2),
+            # Daz's hip root sits ~10 cm from SMPL's pelvis joint, and its abdomen joint matches no
+            # SMPL spine joint: the hip is a weak hint only and the abdomen is left out. Matching the
+            # abdomen to the Spine (weight 0.3) bent the torso against its range in 98% of salsa 60_01's
+            # frames, for a 118 mm mean error on that joint and 35.8 mm over all (32.7 mm without).
+            "Pelvis": ("hip", 0.05),
             "{S}_Hip": ("{s}Thigh", 1.0),
             "{S}_Knee": ("{s}Shin", 1.0),
             "{S}_Ankle": ("{s}Foot", 1.0),
             "{S}_Toe": ("{s}Foot_end", 0.3),
-            "Spine": ("abdomen", 0.3),
             "Chest": ("chest", 0.3),
             "Neck": ("neck", 1.0),
             "Head": ("head", 1.0),

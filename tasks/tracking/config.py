@@ -6,16 +6,24 @@ Deviations from the project's tracker spec, and why:
 - The critic sees the policy observation (no privileged extras yet).
 - Early termination uses 0.5 m (the spec's looser variant): with short training budgets the
   0.25 m threshold ends almost every early episode before the policy can learn to balance.
-- Action std is learned, starting at 0.15 (the spec's fixed exp(-2.9) = 0.055 needs far longer
-  training to explore).
+- Action std is learned, starting at 0.5 in action units (0.25 rad around the reference), with an
+  entropy bonus of 0.005 (mjlab's tracking values: init std 1.0, entropy 0.005, learning rate 1e-3
+  adaptive at KL 0.01). The spec's fixed exp(-2.9) = 0.055 needs far longer training to explore,
+  and at the earlier 0.15 the adaptive schedule held the learning rate at its 1.5e-5 floor: rsl-rl
+  sums the KL over all 69 action dimensions, so a small std makes every step look large.
 - Actions are residual by default: PD target = reference angles at t+1 + 0.5 rad * a. With the
   spec's absolute targets (pi * a; ``residual_actions=False``) an untrained policy drives every
   joint to the T-pose and ends each episode within a few steps; the residual form starts from
   plain reference PD and learns balance corrections, which fits our short GPU budgets. The
   applied PD targets (what demonstrations record) are absolute joint angles either way.
-- The learning rate starts at 1e-4 and follows rsl-rl's adaptive schedule (KL target 0.01, bounds
+- The learning rate starts at 1e-3 and follows rsl-rl's adaptive schedule (KL target 0.01, bounds
   1e-5 to 1e-2), which can leave the spec's 2e-5 to 1e-4 band; ``--ppo.schedule fixed`` keeps it.
-  rsl-rl logs the rate it uses (Loss/learning_rate).
+  rsl-rl logs the rate it uses (Loss/learning_rate). The value loss is not clipped (see PpoConfig).
+- Hard-motion sampling picks start times, not clips: by recent failures per one-second bin of
+  every clip, plus 10% uniform (mjlab's adaptive sampling). Salsa episodes last about 0.6 s, so
+  nearly every episode of every clip failed and per-clip rates could not tell clips apart.
+- Power is not penalised in an episode's first 3 steps (PHC): the PD loop settles from the
+  reference state then.
 - Reference-state initialisation skips frames where the partners' retargeted bodies overlap by
   more than 2 cm (2 to 26% of each salsa clip's frames): such a state is not physical, and the
   contact solver's first step throws the partners apart.
@@ -48,6 +56,10 @@ class TrackingRewardConfig:
     angular_velocity_weight: float = 0.1
     angular_velocity_k: float = 0.1
     power_weight: float = -0.0001
+    power_skip_steps: int = 3
+    local_position_weight: float = 0.0
+    """root-relative body positions (terms.body_local_position_reward); 0: not computed"""
+    local_position_k: float = 100.0
 
 
 @dataclass(frozen=True)
@@ -103,8 +115,10 @@ def make_tracking_env_config(task: TrackingTaskConfig = TrackingTaskConfig()) ->
         RewardTerm("body_rotation", lambda env: terms.body_rotation_reward(env.body_quat_w, reference_now(env).body_quat_w, r.rotation_k), r.rotation_weight),
         RewardTerm("linear_velocity", lambda env: terms.velocity_reward(env.body_lin_vel_w, reference_now(env).body_lin_vel_w, r.linear_velocity_k), r.linear_velocity_weight),
         RewardTerm("angular_velocity", lambda env: terms.velocity_reward(env.body_ang_vel_w, reference_now(env).body_ang_vel_w, r.angular_velocity_k), r.angular_velocity_weight),
-        RewardTerm("power", lambda env: terms.power_penalty(env.sim.joint_torque, env.sim.joint_velocities), r.power_weight),
+        RewardTerm("power", lambda env: terms.power_penalty(env.sim.joint_torque, env.sim.joint_velocities, env.episode_steps[:, None], r.power_skip_steps), r.power_weight),
+        RewardTerm("body_local_position", lambda env: terms.body_local_position_reward(env.body_pos_w, env.body_quat_w, reference_now(env).body_pos_w, reference_now(env).body_quat_w, r.local_position_k), r.local_position_weight),
     ]
+    rewards = [term for term in rewards if term.weight != 0.0]
     terminations = [
         TerminationTerm("far_from_reference", lambda env: terms.far_from_reference(env.body_pos_w, reference_now(env).body_pos_w, task.termination_distance_m)),
     ]
@@ -135,19 +149,22 @@ class PpoConfig:
     """PPO settings handed to rsl-rl (see the tracker spec's starting point)."""
 
     num_steps_per_env: int = 32
-    learning_rate: float = 1e-4
+    learning_rate: float = 1e-3
     schedule: str = "adaptive"
     desired_kl: float = 0.01
     gamma: float = 0.99
     lam: float = 0.95
     clip_param: float = 0.2
-    entropy_coef: float = 0.0
+    entropy_coef: float = 0.005
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
     max_grad_norm: float = 1.0
     hidden_dims: tuple[int, ...] = (1024, 512, 256)
     activation: str = "elu"
-    init_std: float = 0.15
+    init_std: float = 0.5
+    clipped_value_loss: bool = False
+    """rsl-rl's value clipping bounds each update's value change by clip_param (0.2), while the
+    returns are about 10: off, so that the critic can follow them"""
     save_interval: int = 50
 
 
@@ -174,7 +191,7 @@ def rsl_rl_train_config(ppo: PpoConfig, run_name: str = "tracker") -> dict:
             "num_mini_batches": ppo.num_mini_batches,
             "max_grad_norm": ppo.max_grad_norm,
             "value_loss_coef": 1.0,
-            "use_clipped_value_loss": True,
+            "use_clipped_value_loss": ppo.clipped_value_loss,
         },
         "actor": {**model, "distribution_cfg": {"class_name": "rsl_rl.modules.GaussianDistribution", "init_std": ppo.init_std}},
         "critic": dict(model),

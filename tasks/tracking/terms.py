@@ -77,6 +77,20 @@ def body_position_reward(body_pos_w, ref_body_pos_w, k: float) -> torch.Tensor:
     return torch.exp(-k * ((ref_body_pos_w - body_pos_w) ** 2).mean(-1).mean(-1))
 
 
+def root_relative_positions(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor) -> torch.Tensor:
+    """(..., 24, 3) body positions relative to the root, in the root's heading frame (m)."""
+    inverse_heading = heading_quat_inverse(body_quat_w[..., 0, :])
+    return _to_heading(inverse_heading, body_pos_w - body_pos_w[..., 0:1, :])
+
+
+def body_local_position_reward(body_pos_w, body_quat_w, ref_body_pos_w, ref_body_quat_w, k: float) -> torch.Tensor:
+    """Pose error with the root's position and heading taken out (mjlab and ProtoMotions track
+    root-relative bodies too): once the root has drifted 0.3 m, the world-frame position term is
+    about exp(-100 * 0.03) = 0.05 whatever the pose, and this one still rewards the right pose."""
+    error = root_relative_positions(ref_body_pos_w, ref_body_quat_w) - root_relative_positions(body_pos_w, body_quat_w)
+    return torch.exp(-k * (error**2).mean(-1).mean(-1))
+
+
 def body_rotation_reward(body_quat_w, ref_body_quat_w, k: float) -> torch.Tensor:
     """Geodesic angle between simulated and reference rotations, squared, averaged over bodies."""
     dot = (body_quat_w * ref_body_quat_w).sum(-1).abs().clamp(max=1.0)
@@ -88,9 +102,15 @@ def velocity_reward(velocity_w, ref_velocity_w, k: float) -> torch.Tensor:
     return torch.exp(-k * ((ref_velocity_w - velocity_w) ** 2).mean(-1).mean(-1))
 
 
-def power_penalty(joint_torque: torch.Tensor, joint_velocities: torch.Tensor) -> torch.Tensor:
-    """sum over DoFs of |tau * qdot| (W); the task multiplies it by a small negative weight."""
-    return (joint_torque * joint_velocities).abs().sum(-1)
+def power_penalty(joint_torque: torch.Tensor, joint_velocities: torch.Tensor, episode_steps: torch.Tensor | None = None, skip_steps: int = 0) -> torch.Tensor:
+    """sum over DoFs of |tau * qdot| (...); the task multiplies it by a small negative weight.
+
+    ``episode_steps`` (...) and ``skip_steps``: zero during an episode's first steps, where the PD
+    loop settles from the reference state it was put in (PHC skips 3 steps likewise)."""
+    power = (joint_torque * joint_velocities).abs().sum(-1)
+    if episode_steps is not None and skip_steps > 0:
+        power = torch.where(episode_steps > skip_steps, power, torch.zeros_like(power))
+    return power
 
 
 # ----------------------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ from reaction.math import (
     quat_slerp,
     quat_to_euler_xyz,
     quat_to_matrix,
+    unwrap_angles,
 )
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 from reaction.motion.errors import MotionDataError
@@ -84,6 +85,9 @@ def smpl_rotations_to_clip(
 
     if abs(fps - CANONICAL_FPS) > 1e-3:
         pelvis, root_quat, angles = _resample(pelvis, root_quat, angles, fps)
+    # Per-frame Euler decomposition returns angles in [-pi, pi]: a hinge crossing +-pi would
+    # jump by 2 pi between frames; unwrapped, it turns on continuously.
+    angles = unwrap_angles(angles, dim=1)
     return grounded_clip(pelvis, root_quat, angles, name, {**metadata, "source_fps": fps}, source, humanoid=humanoid)
 
 
