@@ -57,6 +57,9 @@ class EnvConfig:
     hard_motion_uniform_fraction: float = 0.1  # share of starts drawn uniformly, so that every frame keeps being seen
     hard_motion_decay: float = 0.999
     """per control step: the failure counts forget with a time constant of ~1000 steps"""
+    max_joint_speed_rad_s: float = 100.0
+    """a world with a hinge faster than this has exploded (human joints stay under ~30 rad/s): it is
+    reset and counted like a non-finite one"""
     seed: int = 0
 
 
@@ -81,6 +84,7 @@ class PairedMotionEnv:
         self.actions = torch.zeros(W, HUMANOIDS_PER_WORLD, sk.NUM_DOFS, device=self.device)
         self.bin_failures = torch.zeros(library.num_bins, device=self.device)
         self.nan_resets = torch.zeros((), dtype=torch.long, device=self.device)
+        self.exploded_resets = torch.zeros((), dtype=torch.long, device=self.device)
         # (H, 24, 8, 3) and (H, 24): the collision geometry of actor and reactor, for reset lifting.
         geometry = [collision_points_b(humanoid) for humanoid in (config.sim.actor, config.sim.reactor)]
         self._collision_points_b = torch.stack([points for points, _ in geometry]).to(self.device)
@@ -214,10 +218,16 @@ class PairedMotionEnv:
         clip_over = self.clip_time >= self.library.clip_duration_s[self.clip_ids] - 0.5 * self.dt
         long_enough = self.episode_steps >= self.max_episode_steps
         timed_out |= (clip_over | long_enough)[:, None]
-        # A NaN in one world's physics resets that world only, and is counted.
-        broken = ~torch.isfinite(self.sim.body_pose_w).reshape(self.num_worlds, -1).all(-1)
-        self.nan_resets += broken.sum()
+        # A NaN or an explosion in one world's physics resets that world only, and is counted.
+        finite = torch.isfinite(self.sim.body_pose_w).reshape(self.num_worlds, -1).all(-1)
+        joint_speed = torch.nan_to_num(self.sim.joint_velocities.abs(), nan=0.0).reshape(self.num_worlds, -1).amax(-1)
+        exploded = finite & (joint_speed > self.config.max_joint_speed_rad_s)
+        broken = ~finite | exploded
+        self.nan_resets += (~finite).sum()
+        self.exploded_resets += exploded.sum()
         log["Episode/nan_resets_total"] = self.nan_resets.float()
+        log["Episode/exploded_resets_total"] = self.exploded_resets.float()
+        log["Episode/unstable_worlds_per_step"] = broken.float().mean()
         reward = torch.where(broken[:, None], torch.zeros_like(reward), torch.nan_to_num(reward))
         failed |= broken[:, None]
 

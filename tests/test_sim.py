@@ -9,7 +9,7 @@ import warp as wp
 
 from reaction.humanoid import NUM_DOFS
 from reaction.humanoid import skeleton as sk
-from reaction.sim import PairedSimulation, SimConfig, SimulationInputError
+from reaction.sim import PairedSimulation, SimConfig, SimulationInputError, SolverConfig
 
 GRAVITY = 9.81
 
@@ -210,3 +210,18 @@ def test_mujoco_c_backend_runs_one_pair_standing_touching_and_replayable():
     assert torch.equal(trajectories[0], trajectories[1])
     with pytest.raises(ValueError, match="one world"):
         SimConfig(num_worlds=2, cpu_solver="mujoco").validate()
+
+
+def test_noisy_pd_targets_keep_the_simulation_finite_and_slow():
+    """PPO's exploration and the sampling tracker perturb every target at every control step:
+    sigma 0.3 rad for 2 s leaves every world finite and every hinge under 50 rad/s (the bound of
+    benchmarks/target_noise.py; human joints stay under about 30 rad/s)."""
+    sim = PairedSimulation(SimConfig(num_worlds=2, solver=SolverConfig(iterations=10)))
+    rest = sim.joint_angles.clone()
+    generator = torch.Generator().manual_seed(0)
+    fastest = 0.0
+    for _ in range(60):
+        sim.step(rest + 0.3 * torch.randn(rest.shape, generator=generator))
+        assert torch.isfinite(sim.joint_q).all() and torch.isfinite(sim.joint_qd).all()
+        fastest = max(fastest, float(sim.joint_velocities.abs().max()))
+    assert fastest < 50.0, fastest

@@ -44,7 +44,8 @@ def run_demo(args: DemoArgs) -> int:
     ghost = {}
     tracking = None
     if args.checkpoint.is_file():
-        from tools.tracker import summarize, track_clips
+        from tasks.tracking.evaluation import summarize
+        from tools.tracker import track_clips
 
         mode = "tracked-simulation"
         print(f"demo: {clip.name} ({clip.duration_s:.1f} s): tracking both partners in Newton with {args.checkpoint}")

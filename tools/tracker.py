@@ -17,14 +17,14 @@ from pathlib import Path
 import torch
 
 from reaction.io.files import atomic_path, atomic_write_text
-from reaction.motion.clip import CANONICAL_FPS, InteractionClip
-from reaction.motion.errors import MotionDataError
-from reaction.motion.library import MotionLibrary, find_clip_files
+from reaction.motion.clip import InteractionClip
+from reaction.motion.library import MotionLibrary
+from tasks.tracking.clips import load_clips
+from tasks.tracking.evaluation import TrackedRollout, _trim, score_rollouts, summarize
 from tasks.tracking.config import PpoConfig, TrackingTaskConfig, make_tracking_env_config, rsl_rl_train_config
 from tools.curve import read_scalars, steady_steps_per_s
 
 CHECKPOINT_FORMAT = "physreaction-tracker-1"
-OBSERVATION_HORIZON_STEPS = 2  # the goal observation reads the reference one step ahead
 RUNTIME_ONLY_PPO_KEYS = ("save_interval",)
 STEP_SIZE_PPO_KEYS = ("learning_rate", "schedule", "desired_kl")
 """How large the PPO updates are, not what is learned: a resumed run may change them (to fine-tune at
@@ -55,32 +55,18 @@ class TrainTrackerArgs:
 
 @dataclass
 class EvalTrackerArgs:
-    """Track every clip from its first frame to its end (both partners together) and score it."""
+    """Track every clip from its first frame to its end (both partners together) and score it;
+    or, with --rollouts, score rollouts another tracker wrote (e.g. `physreaction track`)."""
 
     checkpoint: Path = Path("assets/tracker/tracker.pt")
     motions: tuple[Path, ...] = ()
+    """the reference clips (files or folders)"""
     builtin: bool = False
+    """also the built-in interactions"""
+    rollouts: tuple[Path, ...] = ()
+    """tracked rollout files or folders: scored against the references they name, no tracking run"""
     device: str = "cpu"
     json: Path | None = None
-
-
-def load_clips(motions: tuple[Path, ...], builtin: bool) -> list[InteractionClip]:
-    from reaction.motion.procedural import builtin_clips
-
-    clips = [InteractionClip.load(p) for p in find_clip_files(list(motions))] if motions else []
-    if builtin:
-        clips += builtin_clips()
-    if not clips:
-        raise MotionDataError(", ".join(map(str, motions)) or "<none>", "no motion clips: give --motions or keep the built-in interactions")
-    for clip in clips:
-        if clip.num_persons != 2:
-            raise MotionDataError(clip.name, f"the tracker trains on two-person clips, this one has {clip.num_persons}")
-        if clip.fps != CANONICAL_FPS:
-            # The tracker steps once per frame (30 Hz control); evaluation counts steps in frames.
-            raise MotionDataError(clip.name, f"clip is at {clip.fps:g} fps; the tracker needs the canonical {CANONICAL_FPS:g} fps")
-        if clip.num_frames < OBSERVATION_HORIZON_STEPS + 1:
-            raise MotionDataError(clip.name, f"clip has {clip.num_frames} frames, shorter than the observation horizon ({OBSERVATION_HORIZON_STEPS + 1})")
-    return clips
 
 
 def _rank() -> tuple[int, int]:
@@ -229,6 +215,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
             "device_name": torch.cuda.get_device_name(env.device) if env.device.type == "cuda" else "cpu",
             "solver_iterations": args.task.solver_iterations,
             "nan_resets": int(env.nan_resets),
+            "exploded_resets": int(env.exploded_resets),
         }
         atomic_write_text(Path(args.log_dir) / "train_summary.json", json.dumps(summary, indent=2) + "\n")
         print(json.dumps(summary, indent=2))
@@ -301,16 +288,6 @@ def load_policy(checkpoint: Path, example_obs, device: torch.device):
     return build_actor(saved, example_obs, device, checkpoint), saved["infos"]
 
 
-@dataclass
-class TrackedRollout:
-    """Both partners of every clip tracked from frame 0 to the clip's end (padded to the longest)."""
-
-    clips: list[InteractionClip]
-    recorded: list[InteractionClip]  # the simulated motion, canonical format, one per clip
-    metrics: dict[str, torch.Tensor]  # per humanoid (2 * clips,), see reaction.metrics.tracking
-    steps_per_s: float  # humanoid control steps per second
-
-
 def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str = "cpu") -> TrackedRollout:
     """Run the tracker on every clip at once, one world per clip; no early termination."""
     from envs.paired_env import PairedMotionEnv
@@ -357,51 +334,35 @@ def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str
     return TrackedRollout(clips, trimmed, metrics, steps * 2 * len(clips) / elapsed)
 
 
-def _trim(clip: InteractionClip, frames: int) -> InteractionClip:
-    keys = ("root_pos_w", "root_quat_w", "joint_angles", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities", "foot_contact")
-    return InteractionClip(**{k: getattr(clip, k)[:, :frames] for k in keys}, fps=clip.fps, name=clip.name, metadata=clip.metadata)
-
-
-METRIC_KEYS = ("tracked_s", "g_mpjpe_mm", "mpjpe_mm", "accel_error_mm", "velocity_error_mm")
-
-
-def summarize(rollout: TrackedRollout) -> dict:
-    metrics = rollout.metrics
-    per_clip = []
-    for i, clip in enumerate(rollout.clips):
-        rows = slice(2 * i, 2 * i + 2)
-        per_clip.append({
-            "clip": clip.name,
-            "frames": clip.num_frames,
-            "success": bool(metrics["success"][rows].all()),
-            "success_per_person": [bool(v) for v in metrics["success"][rows]],
-            **{k: float(metrics[k][rows].mean()) for k in METRIC_KEYS},
-            "tracked_fraction": float(metrics["tracked_s"][rows].mean()) * clip.fps / clip.num_frames,
-        })  # fmt: skip
-    succeeded = metrics["success"]
-    return {
-        "clips": len(per_clip),
-        "success_rate": sum(c["success"] for c in per_clip) / len(per_clip),
-        "success_rate_per_person": float(succeeded.float().mean()),
-        "tracked_fraction": sum(c["tracked_fraction"] for c in per_clip) / len(per_clip),
-        **{k: float(metrics[k].mean()) for k in METRIC_KEYS},
-        # Errors over all humanoids include those that fell (metres off for the rest of the clip),
-        # so they are also given over the successfully tracked humanoids alone.
-        "successful_only": {
-            "humanoids": int(succeeded.sum()),
-            **{k: float(metrics[k][succeeded].mean()) if succeeded.any() else None for k in METRIC_KEYS},
-        },
-        "eval_steps_per_s": rollout.steps_per_s,
-        "per_clip": per_clip,
-    }
-
-
 def run_eval_tracker(args: EvalTrackerArgs) -> dict:
     clips = load_clips(args.motions, args.builtin)
-    rollout = track_clips(args.checkpoint, clips, args.device)
-    result = {"checkpoint": str(args.checkpoint), "device": args.device, **summarize(rollout)}
+    if args.rollouts:
+        rollout = _read_rollouts(args.rollouts, clips)
+        result = {"rollouts": [str(p) for p in args.rollouts], "tracker": rollout.recorded[0].metadata.get("tracker"), **summarize(rollout)}
+    else:
+        rollout = track_clips(args.checkpoint, clips, args.device)
+        result = {"checkpoint": str(args.checkpoint), "device": args.device, **summarize(rollout)}
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:
         atomic_write_text(args.json, text + "\n")
     return result
+
+
+def _read_rollouts(paths: tuple[Path, ...], references: list[InteractionClip]) -> TrackedRollout:
+    """The rollout files, each matched to the reference clip its metadata names."""
+    from reaction.motion.errors import MotionDataError
+    from reaction.motion.library import find_clip_files
+
+    by_name = {clip.name: clip for clip in references}
+    rollouts, matched = [], []
+    for path in find_clip_files(list(paths)):
+        rollout = InteractionClip.load(path)
+        reference = rollout.metadata.get("reference")
+        if reference is None:
+            raise MotionDataError(path, "not a tracked rollout (its metadata names no reference clip)")
+        if reference not in by_name:
+            raise MotionDataError(path, f"tracks clip {reference!r}, which is not among the given --motions")
+        rollouts.append(rollout)
+        matched.append(by_name[reference])
+    return score_rollouts(matched, rollouts)

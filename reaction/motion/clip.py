@@ -146,12 +146,16 @@ class InteractionClip:
         )
 
     # ------------------------------------------------------------------------------------------
-    def save(self, path: str | os.PathLike) -> Path:
+    def save(self, path: str | os.PathLike, extra_arrays: dict[str, np.ndarray] | None = None) -> Path:
+        """Write the clip (compressed npz, written atomically). ``extra_arrays`` ride along under
+        the prefix ``extra_`` (e.g. a rollout's PD targets); ``load`` ignores them,
+        ``load_extra_arrays`` reads them."""
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(".npz")
         meta = {"format_version": FORMAT_VERSION, "name": self.name, "fps": self.fps, **self.metadata}
         arrays = {key: getattr(self, key) for key in _ARRAYS}
+        arrays.update({f"{EXTRA_PREFIX}{key}": np.asarray(value) for key, value in (extra_arrays or {}).items()})
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as handle:
                 np.savez_compressed(handle, metadata=np.array(json.dumps(meta)), **arrays)
@@ -186,6 +190,17 @@ class InteractionClip:
         name = str(meta.pop("name", path.stem))
         meta.pop("format_version")
         return cls(**{key: contents[key] for key in _ARRAYS}, fps=fps, name=name, metadata=meta)
+
+    @staticmethod
+    def load_extra_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
+        """The ``extra_arrays`` a clip file was saved with (empty if none)."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return {key[len(EXTRA_PREFIX) :]: data[key] for key in data.files if key.startswith(EXTRA_PREFIX)}
+        except FileNotFoundError:
+            raise MotionDataError(path, "file does not exist") from None
+        except Exception as error:
+            raise MotionDataError(path, f"not a readable clip file ({error})") from None
 
     def describe(self) -> dict:
         """Summary numbers of the clip (what `physreaction data info` prints)."""
@@ -248,6 +263,7 @@ class InteractionClip:
         return InteractionClip(**arrays, fps=self.fps, name=f"{self.name}#{index}", metadata=dict(self.metadata))
 
 
+EXTRA_PREFIX = "extra_"
 MAX_JOINT_JUMP_RAD = 1.0
 """A hinge turning more than this in one frame (30 rad/s at 30 fps) is flagged by ``data convert``."""
 

@@ -36,6 +36,20 @@ COORDS_PER_HUMANOID = ROOT_COORDS + sk.NUM_DOFS
 DOFS_PER_HUMANOID = ROOT_DOFS + sk.NUM_DOFS
 
 
+@dataclass
+class SimState:
+    """Everything a world's next steps depend on, for n worlds (leading shape (n, ...)): joint
+    coordinates and rates, PD targets, the constraint solver's warm start (its iterations start
+    from the last step's accelerations), and the last step's contact forces."""
+
+    joint_q: torch.Tensor  # (n, H, 76)
+    joint_qd: torch.Tensor  # (n, H, 75)
+    pd_target: torch.Tensor  # (n, H, 69)
+    warmstart: torch.Tensor  # (n, H * 75)
+    partner_force_w: torch.Tensor  # (n, H, 24, 3)
+    ground_force_w: torch.Tensor  # (n, H, 24, 3)
+
+
 class SimulationInputError(ValueError):
     """A caller handed the simulation a tensor or index it cannot accept."""
 
@@ -436,6 +450,51 @@ class PairedSimulation:
         self.partner_force_w.masked_fill_(reset_rows, 0.0)
         self.ground_force_w.masked_fill_(reset_rows, 0.0)
         self.partner_contacts_per_world.masked_fill_(world_mask, 0)
+
+    # ----------------------------------------------------------------------------------------
+    # Saving, restoring and copying world states (on the device, batched)
+    def _warmstart(self) -> torch.Tensor:
+        """(W, H * 75) view of the solver's acceleration warm start."""
+        if self._uses_mujoco_c:
+            return torch.from_numpy(self.solver.mj_data.qacc_warmstart).view(1, -1)
+        return wp.to_torch(self.solver.mjw_data.qacc_warmstart).view(self.num_worlds, -1)
+
+    def save_state(self, world_ids: torch.Tensor | None = None) -> SimState:
+        """A copy of the state of the worlds ``world_ids`` (default all)."""
+        ids = torch.arange(self.num_worlds, device=self.torch_device) if world_ids is None else self._check_world_ids(world_ids)
+        warmstart = self._warmstart()
+        return SimState(
+            joint_q=self.joint_q[ids].clone(),
+            joint_qd=self.joint_qd[ids].clone(),
+            pd_target=self.pd_target[ids].clone(),
+            warmstart=warmstart[ids.to(warmstart.device)].clone().to(self.torch_device),
+            partner_force_w=self.partner_force_w[ids].clone(),
+            ground_force_w=self.ground_force_w[ids].clone(),
+        )
+
+    def restore_state(self, state: SimState, world_ids: torch.Tensor | None = None) -> None:
+        """Put saved states into the worlds ``world_ids`` (default all; one saved state per world,
+        so taking the same saved state several times copies one world into several). From the
+        restored state a world steps exactly as the saved world did (bit for bit on the CPU)."""
+        ids = torch.arange(self.num_worlds, device=self.torch_device) if world_ids is None else self._check_world_ids(world_ids)
+        if state.joint_q.shape[0] != ids.shape[0]:
+            raise SimulationInputError(f"{state.joint_q.shape[0]} saved states for {ids.shape[0]} worlds")
+        self.joint_q[ids] = state.joint_q
+        self.joint_qd[ids] = state.joint_qd
+        self.pd_target[ids] = state.pd_target
+        warmstart = self._warmstart()
+        warmstart[ids.to(warmstart.device)] = state.warmstart.to(warmstart.device)
+        self.partner_force_w[ids] = state.partner_force_w
+        self.ground_force_w[ids] = state.ground_force_w
+        mask = torch.zeros(self.num_worlds, dtype=torch.bool, device=self.torch_device)
+        mask[ids] = True
+        wp.to_torch(self._humanoid_mask).view(self.num_worlds, HUMANOIDS_PER_WORLD).copy_(mask[:, None].expand(-1, HUMANOIDS_PER_WORLD))
+        with self._warp_scope(), wp.ScopedDevice(self.device):
+            self._newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._humanoid_mask)
+
+    def copy_worlds(self, source_ids: torch.Tensor, target_ids: torch.Tensor) -> None:
+        """World target_ids[i] := world source_ids[i] (a source may be copied into several targets)."""
+        self.restore_state(self.save_state(source_ids), target_ids)
 
     # ----------------------------------------------------------------------------------------
     # Input checks: shapes are free; NaN checks sync with the host, so they can be switched off.

@@ -1,0 +1,279 @@
+"""A tracker that needs no training: sampling-based tracking of both partners (SAMCON-style).
+
+The clip is advanced in windows of a few control steps. For every kept ("elite") state, perturbed
+PD targets for the window are sampled around the reference angles, all of them are simulated from
+that state at once (both partners in each world), scored by the tracking cost, and the best few
+end states are kept for the next window (Liu et al. 2010, "Sampling-based contact-rich motion
+control"; the cost terms follow the RL tracker's reward terms). At the clip's end the best path is
+traced back; its PD targets, replayed from the clip's first state, are the demonstration: states
+and actions are physically consistent by construction.
+
+Each sample is a plan over a short horizon (a few windows, receding-horizon predictive sampling as
+in MuJoCo MPC): target offsets at the window boundaries, blended linearly in between, scored over
+the whole horizon, of which only the first window is committed. A child continues its parent's
+plan, shifted by one window, with noise on its knots, so that a correction that helped keeps being
+applied and a fall the window alone would not show yet is avoided. Every parent also gets one
+unperturbed child.
+
+On the CPU the rollouts run on MuJoCo's C library (``reaction.sim.mujoco_rollout``), whose warm
+starts are carried along, so the replay reproduces the search bit for bit.
+
+Shapes: T frames of the clip, H = 2 persons, D = 69 hinges, B rollouts per window, E elites.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from reaction.humanoid import skeleton as sk
+from reaction.humanoid.geometry import collision_points_b, lowest_point_z
+from reaction.humanoid.kinematics import HumanoidKinematics
+from reaction.motion.clip import InteractionClip
+from reaction.sim.mujoco_rollout import MujocoRollout, WorldState
+from reaction.sim.paired import HUMANOIDS_PER_WORLD, SimConfig
+
+
+@dataclass(frozen=True)
+class SamplingTrackerConfig:
+    samples: int = 400
+    """rollouts per window (all elites' children together)"""
+    elites: int = 20
+    """end states kept per window"""
+    window_steps: int = 3
+    """control steps per window (0.1 s at 30 Hz): what a search commits at a time"""
+    horizon_windows: int = 3
+    """windows each sample looks ahead (its cost covers all of them; only the first is committed)"""
+    noise_rad: float = 0.03
+    """std of the random offsets at the plan's knots (rad, every hinge). Small on purpose: in 138
+    dimensions a 0.1 rad draw almost never beats the unperturbed plan (a 1 s wave: no improvement
+    in 48 samples at 0.1, cost 0.98 against 1.53 at 0.03)"""
+    feedback_gain: float = 0.0
+    """share of each hinge's error at the start of a window added to the elite's whole plan"""
+    wide_noise_scale: float = 1.0
+    """every fourth sample's noise is this many times ``noise_rad``"""
+    arm_noise_scale: float = 1.0
+    """noise of the arm and head hinges relative to ``noise_rad`` (balance lives in legs and trunk)"""
+    carry: float = 0.7
+    """share of the last knot of the parent's plan that its shifted plan ends with"""
+    temperature: float = 0.0
+    """> 0: the first elite is the cost-weighted mean of the best parent's children (MPPI),
+    weights exp(-(cost - min) / (temperature * (median - min)))"""
+    seed: int = 0
+    # Tracking cost per humanoid and control step; errors as in the RL tracker's reward terms.
+    position_weight: float = 10.0
+    """per m^2 of the mean squared body position error"""
+    rotation_weight: float = 1.0
+    """per rad^2 of the mean squared body rotation angle"""
+    root_height_weight: float = 20.0
+    """per m^2 of pelvis height error: a falling humanoid costs early"""
+    root_rotation_weight: float = 2.0
+    """per rad^2 of pelvis rotation angle"""
+    joint_velocity_weight: float = 0.005
+    """per (rad/s)^2 of the mean squared hinge velocity error"""
+    effort_weight: float = 0.1
+    """per rad^2 of the mean squared offset of the PD targets from the reference"""
+
+    def validate(self) -> None:
+        if self.samples < 1 or self.elites < 1 or self.window_steps < 1:
+            raise ValueError(f"samples, elites and window steps must be at least 1, got {self.samples}, {self.elites}, {self.window_steps}")
+        if self.elites > self.samples:
+            raise ValueError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
+        if self.noise_rad < 0 or not 0.0 <= self.carry <= 1.0:
+            raise ValueError(f"noise must be >= 0 and carry within [0, 1], got {self.noise_rad}, {self.carry}")
+
+
+@dataclass
+class SamplingResult:
+    """The tracked motion of one clip: the replay of the chosen PD targets from the first state."""
+
+    pd_targets: np.ndarray  # (T - 1, H, D) rad: the targets applied from frame t to t + 1
+    physics: np.ndarray  # (T, nstate) MuJoCo physics state at every frame (see MujocoRollout)
+    joint_torque: np.ndarray  # (T - 1, H, D) N*m, the PD torque at the end of each control step
+    cost: np.ndarray  # (T - 1,) tracking cost of each step (both partners)
+    rollout_clip: InteractionClip  # the simulated motion in the canonical format
+    rollouts: int  # simulated control steps of the search, all samples
+    wall_s: float
+
+
+class SamplingTracker:
+    """Tracks two-person clips by sampling PD targets (see the module docstring)."""
+
+    def __init__(self, config: SamplingTrackerConfig = SamplingTrackerConfig(), sim: SimConfig | None = None, threads: int | None = None):
+        config.validate()
+        self.config = config
+        self.sim_config = sim or SimConfig(num_worlds=1, cpu_solver="mujoco")
+        self.engine = MujocoRollout(self.sim_config, threads=threads)
+        self.kinematics = [HumanoidKinematics(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
+        geometry = [collision_points_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
+        self._points_b = torch.stack([p for p, _ in geometry])
+        self._radius_b = torch.stack([r for _, r in geometry])
+        upper_body = ("Neck", "Head", "Thorax", "Shoulder", "Elbow", "Wrist", "Hand")
+        scale = np.array([config.arm_noise_scale if any(part in name for part in upper_body) else 1.0 for name in sk.DOF_NAMES])
+        self._noise_rad = config.noise_rad * scale  # (D,)
+
+    def close(self) -> None:
+        self.engine.close()
+
+    # ------------------------------------------------------------------------------------------
+    def first_state(self, clip: InteractionClip) -> WorldState:
+        """The clip's first reference state, lifted out of the ground where mocap noise sinks it."""
+        body_pos = torch.from_numpy(clip.body_pos_w[:, 0]).double()
+        body_quat = torch.from_numpy(clip.body_quat_w[:, 0]).double()
+        lowest = lowest_point_z(body_pos, body_quat, self._points_b, self._radius_b).numpy()  # (H,)
+        root_pos = clip.root_pos_w[:, 0].astype(np.float64).copy()
+        root_pos[:, 2] += np.clip(-lowest, 0.0, None)
+        return self.engine.initial_state(
+            root_pos, clip.root_quat_w[:, 0], clip.joint_angles[:, 0],
+            clip.body_lin_vel_w[:, 0, 0], clip.body_ang_vel_w[:, 0, 0], clip.joint_velocities[:, 0],
+        )  # fmt: skip
+
+    def body_states(self, physics: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Body positions (..., H, 24, 3), rotations (..., H, 24, 4) and hinge velocities (..., H, 69) of states (..., nstate)."""
+        c = self.engine.coordinates(physics)
+        positions, rotations = [], []
+        for h, kinematics in enumerate(self.kinematics):
+            pos, quat = kinematics.forward(
+                torch.from_numpy(c.root_pos_w[..., h, :]), torch.from_numpy(np.ascontiguousarray(c.root_quat_w[..., h, :])), torch.from_numpy(c.joint_angles[..., h, :])
+            )
+            positions.append(pos)
+            rotations.append(quat)
+        return torch.stack(positions, -3), torch.stack(rotations, -3), torch.from_numpy(c.joint_velocities)
+
+    def step_cost(self, physics: np.ndarray, offsets: np.ndarray, clip: InteractionClip, frames: np.ndarray) -> np.ndarray:
+        """Tracking cost (..., T) of states (..., T, nstate) at clip ``frames`` (T,), reached under
+        target offsets (..., T, H, D) from the reference; summed over both partners."""
+        cfg = self.config
+        body_pos, body_quat, joint_vel = self.body_states(physics)
+        ref_pos = torch.from_numpy(np.moveaxis(clip.body_pos_w[:, frames], 0, 1)).double()  # (T, H, 24, 3)
+        ref_quat = torch.from_numpy(np.moveaxis(clip.body_quat_w[:, frames], 0, 1)).double()
+        ref_joint_vel = torch.from_numpy(np.moveaxis(clip.joint_velocities[:, frames], 0, 1)).double()
+        position_error = ((body_pos - ref_pos) ** 2).sum(-1).mean(-1)  # (..., T, H)
+        angle = 2.0 * torch.acos((body_quat * ref_quat).sum(-1).abs().clamp(max=1.0))  # (..., T, H, 24)
+        root_height_error = (body_pos[..., 0, 2] - ref_pos[..., 0, 2]) ** 2
+        velocity_error = ((joint_vel - ref_joint_vel) ** 2).mean(-1)
+        effort = torch.from_numpy(offsets**2).mean(-1)
+        cost = (
+            cfg.position_weight * position_error
+            + cfg.rotation_weight * (angle**2).mean(-1)
+            + cfg.root_height_weight * root_height_error
+            + cfg.root_rotation_weight * angle[..., 0] ** 2
+            + cfg.joint_velocity_weight * velocity_error
+            + cfg.effort_weight * effort
+        )
+        return cost.sum(-1).numpy()
+
+    # ------------------------------------------------------------------------------------------
+    def track(self, clip: InteractionClip, progress=None) -> SamplingResult:
+        """Track both partners of ``clip`` (30 fps, 2 persons) from its first frame to its last."""
+        if clip.num_persons != HUMANOIDS_PER_WORLD:
+            raise ValueError(f"{clip.name}: the sampling tracker tracks two-person clips, this one has {clip.num_persons}")
+        if abs(clip.fps - self.sim_config.control_hz) > 1e-6:
+            raise ValueError(f"{clip.name}: clip is at {clip.fps:g} fps, the controller steps at {self.sim_config.control_hz:g} Hz")
+        cfg = self.config
+        start_time = time.perf_counter()
+        rng = np.random.default_rng(cfg.seed)
+        H, D = HUMANOIDS_PER_WORLD, sk.NUM_DOFS
+        reference_angles = np.moveaxis(clip.joint_angles, 0, 1).astype(np.float64)  # (T, H, D)
+        first = self.first_state(clip)
+        elites = first
+        knots_per_plan = cfg.horizon_windows + 1
+        elite_plans = np.zeros((1, knots_per_plan, H, D))  # target offsets at window boundaries
+        # Per window: each elite's parent index and its window's targets (for tracing back).
+        history: list[tuple[np.ndarray, np.ndarray]] = []
+        rollouts = 0
+        frame = 0
+        last = clip.num_frames - 1
+        while frame < last:
+            steps = min(cfg.window_steps, last - frame)
+            horizon = min(cfg.window_steps * cfg.horizon_windows, last - frame)
+            target_frames = np.arange(frame + 1, frame + 1 + horizon)
+            parents = np.arange(cfg.samples) % len(elites)
+            if cfg.feedback_gain > 0:
+                # Integral action on the hinge errors: PD alone sags under gravity and lags fast
+                # motion (a salsa step clears the floor by 2-3 cm, less than the sag), and a random
+                # search in 138 dimensions finds that correction only slowly.
+                error = reference_angles[frame] - self.engine.coordinates(elites.physics).joint_angles  # (E, H, D)
+                elite_plans = elite_plans + cfg.feedback_gain * np.clip(error, -0.5, 0.5)[:, None]
+            plans = self._sample_plans(rng, elite_plans[parents], unperturbed=np.arange(cfg.samples) < len(elites))
+            offsets = self._plan_offsets(plans, horizon)  # (B, horizon, H, D)
+            targets = reference_angles[target_frames][None] + offsets
+            states = self.engine.rollout(elites.take(parents), targets)
+            rollouts += cfg.samples * horizon
+            cost = self.step_cost(states, offsets, clip, target_frames).sum(-1)  # (B,)
+            keep = np.argsort(cost, kind="stable")[: cfg.elites]
+            parent_keep, plan_keep = parents[keep], plans[keep]
+            if cfg.temperature > 0:
+                # Path-integral update (MPPI): the children of the best parent, averaged with
+                # weights exp(-cost / lambda), lead in front of the plain elites. An average moves
+                # every hinge a little along the cost's slope, where the best of a few hundred
+                # random draws in 138 dimensions mostly moves the hinges that do not matter.
+                best_parent = parents[keep[0]]
+                family = parents == best_parent
+                spread = max(float(np.median(cost[family]) - cost[family].min()), 1e-9)
+                weight = np.exp(-(cost[family] - cost[family].min()) / (cfg.temperature * spread))
+                mean_plan = np.tensordot(weight / weight.sum(), plans[family], axes=1)
+                parent_keep = np.concatenate([[best_parent], parent_keep[:-1]])
+                plan_keep = np.concatenate([mean_plan[None], plan_keep[:-1]])
+            window_targets = reference_angles[target_frames[:steps]][None] + self._plan_offsets(plan_keep, steps)
+            # The kept plans' first window is committed, stepped once more for the warm starts.
+            elites, _, _ = self.engine.advance(elites.take(parent_keep), window_targets)
+            elite_plans = plan_keep
+            history.append((parent_keep, window_targets))
+            frame += steps
+            if progress is not None:
+                progress(steps)
+        # Trace the best final elite back to the first frame.
+        chosen = 0  # elites are sorted by their last window's cost
+        windows = []
+        for parent_of, window_targets in reversed(history):
+            windows.append(window_targets[chosen])
+            chosen = parent_of[chosen]
+        pd_targets = np.concatenate(windows[::-1], axis=0)  # (T - 1, H, D)
+        # The demonstration is the replay from the first state (exact: warm starts are carried).
+        _, physics, torques = self.engine.advance(first, pd_targets[None])
+        physics = np.concatenate([first.physics, physics[0]], axis=0)
+        frames = np.arange(1, clip.num_frames)
+        cost = self.step_cost(physics[1:], pd_targets - reference_angles[1:], clip, frames)
+        return SamplingResult(
+            pd_targets=pd_targets,
+            physics=physics,
+            joint_torque=torques[0],
+            cost=cost,
+            rollout_clip=self.rollout_clip(physics, clip),
+            rollouts=rollouts,
+            wall_s=time.perf_counter() - start_time,
+        )
+
+    def _sample_plans(self, rng: np.random.Generator, parent_plans: np.ndarray, unperturbed: np.ndarray) -> np.ndarray:
+        """(B, K, H, D) knots of target offsets at the window boundaries of the horizon: the
+        parent's plan shifted by the window it committed (its last knot carried, decayed), plus
+        noise on every knot after the first; rows where ``unperturbed`` keep the shifted plan."""
+        cfg = self.config
+        shifted = np.concatenate([parent_plans[:, 1:], cfg.carry * parent_plans[:, -1:]], axis=1)
+        noise = rng.normal(0.0, 1.0, size=shifted.shape) * self._noise_rad
+        # Two scales: most samples refine the plan, every fourth looks further afield.
+        noise[3::4] *= cfg.wide_noise_scale
+        noise[:, 0] = 0.0  # the first knot is where the parent's committed window ended
+        noise[unperturbed] = 0.0
+        return shifted + noise
+
+    def _plan_offsets(self, plans: np.ndarray, steps: int) -> np.ndarray:
+        """(B, steps, H, D) offsets blended linearly between the knots (one per window_steps)."""
+        position = np.arange(1, steps + 1) / self.config.window_steps  # in windows since the first knot
+        lower = np.minimum(np.floor(position).astype(int), plans.shape[1] - 2)
+        blend = (position - lower)[None, :, None, None]
+        return plans[:, lower] * (1.0 - blend) + plans[:, lower + 1] * blend
+
+    def rollout_clip(self, physics: np.ndarray, clip: InteractionClip) -> InteractionClip:
+        """The simulated motion (T frames) as a canonical clip."""
+        c = self.engine.coordinates(physics)
+        return InteractionClip.from_joint_angles(
+            np.moveaxis(c.root_pos_w, 0, 1), np.moveaxis(c.root_quat_w, 0, 1), np.moveaxis(c.joint_angles, 0, 1),
+            fps=clip.fps, name=f"{clip.name}_tracked",
+            metadata={"source_format": "rollout", "reference": clip.name, "tracker": "sampling", "roles": clip.metadata.get("roles", ["actor", "reactor"])},
+            humanoid=(self.sim_config.actor, self.sim_config.reactor),
+        )  # fmt: skip

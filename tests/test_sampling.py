@@ -1,0 +1,93 @@
+"""Sampling-based tracking: exact world state save/restore/copy, exact MuJoCo rollouts, and a
+search that beats plain reference PD, replays exactly and is reproducible by its seed."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from reaction.humanoid import NUM_DOFS
+from reaction.motion.procedural import builtin_clips
+from reaction.sim import PairedSimulation, SimConfig, SolverConfig
+
+CLIP_KEYS = ("root_pos_w", "root_quat_w", "joint_angles", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities", "foot_contact")
+
+
+def _first_frames(clip, frames):
+    return dataclasses.replace(clip, **{k: getattr(clip, k)[:, :frames] for k in CLIP_KEYS})
+
+
+def test_saved_world_state_restores_and_copies_exactly_on_the_cpu_device():
+    sim = PairedSimulation(SimConfig(num_worlds=2, solver=SolverConfig(iterations=10)))
+    generator = torch.Generator().manual_seed(0)
+    targets = [sim.joint_angles + 0.2 * torch.randn(sim.joint_angles.shape, generator=generator) for _ in range(6)]
+    for target in targets[:3]:
+        sim.step(target)
+    saved = sim.save_state(torch.tensor([0]))
+    trajectory = []
+    for target in targets[3:]:
+        sim.step(target)
+        trajectory.append(sim.joint_q[0].clone())
+    # World 0 back to where it was, world 1 a copy of it: both replay world 0's steps bit for bit.
+    sim.restore_state(saved, torch.tensor([0]))
+    sim.copy_worlds(torch.tensor([0]), torch.tensor([1]))
+    assert torch.equal(sim.body_pose_w[0], sim.body_pose_w[1])
+    for target, expected in zip(targets[3:], trajectory):
+        sim.step(target[[0, 0]])
+        assert torch.equal(sim.joint_q[0], expected) and torch.equal(sim.joint_q[1], expected)
+
+
+@pytest.fixture(scope="module")
+def tracker():
+    from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
+
+    tracker = SamplingTracker(SamplingTrackerConfig(samples=48, elites=4, seed=3), threads=2)
+    yield tracker
+    tracker.close()
+
+
+def test_mujoco_rollouts_continue_exactly_where_a_stepped_world_stopped(tracker):
+    engine = tracker.engine
+    clip = builtin_clips(["high_five"])[0]
+    start = tracker.first_state(clip)
+    targets = np.moveaxis(clip.joint_angles[:, 1:7], 0, 1)[None].repeat(3, 0) + np.random.default_rng(0).normal(0, 0.1, (3, 6, 2, NUM_DOFS))
+    batch = start.take([0, 0, 0])
+    rolled = engine.rollout(batch, targets)
+    middle, stepped, torques = engine.advance(batch, targets[:, :3])
+    assert np.array_equal(stepped, rolled[:, :3]) and np.isfinite(torques).all()
+    # A rollout from the saved middle state (with its warm start) equals the uninterrupted one.
+    assert np.array_equal(engine.rollout(middle, targets[:, 3:]), rolled[:, 3:])
+
+
+def test_window_search_tracks_better_than_plain_reference_pd_and_replays_exactly(tracker):
+    clip = _first_frames(builtin_clips(["wave_and_wave_back"])[0], 31)  # 1 s
+    reference = np.moveaxis(clip.joint_angles, 0, 1).astype(np.float64)
+    first = tracker.first_state(clip)
+    _, plain, _ = tracker.engine.advance(first, reference[None, 1:])
+    frames = np.arange(1, clip.num_frames)
+    plain_cost = tracker.step_cost(plain[0], np.zeros_like(reference[1:]), clip, frames).sum()
+    result = tracker.track(clip)
+    assert result.pd_targets.shape == (30, 2, NUM_DOFS) and result.physics.shape[0] == 31
+    assert result.cost.sum() < plain_cost
+    # The returned states are the replay of the returned targets from the first state.
+    _, replay, _ = tracker.engine.advance(first, result.pd_targets[None])
+    assert np.array_equal(replay[0], result.physics[1:])
+    # So are the rollout clip's poses.
+    assert np.allclose(result.rollout_clip.joint_angles[:, 1:], np.moveaxis(tracker.engine.coordinates(replay[0]).joint_angles, 0, 1), atol=1e-6)
+
+
+def test_a_seed_reproduces_the_search(tracker):
+    from tasks.tracking.sampling import SamplingTracker
+
+    clip = _first_frames(builtin_clips(["high_five"])[0], 10)
+    first = tracker.track(clip)
+    again = tracker.track(clip)
+    assert np.array_equal(first.pd_targets, again.pd_targets)
+    other = SamplingTracker(dataclasses.replace(tracker.config, seed=4), threads=1)
+    try:
+        assert not np.array_equal(other.track(clip).pd_targets, first.pd_targets)
+    finally:
+        other.close()

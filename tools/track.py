@@ -1,0 +1,71 @@
+"""`physreaction track`: track clips without a trained policy (sampling-based) and write the rollouts."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from reaction.io.files import atomic_write_text
+from tasks.tracking.clips import load_clips
+from tasks.tracking.sampling import SamplingTrackerConfig
+
+
+@dataclass
+class TrackArgs:
+    """Track both partners of every clip with the sampling-based tracker (no training needed).
+
+    Writes one rollout per clip, OUT/<clip>_tracked.npz: the simulated motion in the canonical
+    clip format, plus the per-step PD targets (extra array pd_targets, (2, T-1, 69) rad), the PD
+    torques and the tracking cost; and OUT/track_report.json with success, G-MPJPE and time per
+    clip (merged into an earlier report in OUT). `physreaction eval tracker --rollouts OUT` scores
+    them like the RL tracker's."""
+
+    motions: tuple[Path, ...] = ()
+    """canonical two-person clip files or folders"""
+    builtin: bool = False
+    """also the built-in interactions"""
+    method: Literal["sampling"] = "sampling"
+    out: Path = Path("outputs/tracked")
+    samples: int = 256
+    """rollouts per 0.1 s window"""
+    seed: int = 0
+    """different seeds give different attempts"""
+    threads: int | None = None
+    """CPU threads for the rollouts (default: all cores)"""
+    sampling: SamplingTrackerConfig = field(default_factory=SamplingTrackerConfig)
+
+
+def run_track(args: TrackArgs) -> int:
+    from tqdm import tqdm
+
+    from tasks.tracking.evaluation import score_rollouts, summarize
+    from tasks.tracking.sampling import SamplingTracker
+
+    config = dataclasses.replace(args.sampling, samples=args.samples, seed=args.seed, elites=min(args.sampling.elites, args.samples))
+    config.validate()
+    clips = load_clips(args.motions, args.builtin)
+    tracker = SamplingTracker(config, threads=args.threads)
+    report_path = args.out / "track_report.json"
+    report = json.loads(report_path.read_text()) if report_path.is_file() else {"clips": {}}
+    try:
+        for clip in clips:
+            with tqdm(total=clip.num_frames - 1, desc=clip.name, unit="frame") as bar:
+                result = tracker.track(clip, progress=bar.update)
+            rollout = result.rollout_clip
+            rollout.metadata.update({"seed": args.seed, "sampling": dataclasses.asdict(config)})
+            args.out.mkdir(parents=True, exist_ok=True)
+            path = rollout.save(
+                args.out / f"{rollout.name}.npz",
+                extra_arrays={"pd_targets": result.pd_targets.swapaxes(0, 1), "joint_torque": result.joint_torque.swapaxes(0, 1), "cost": result.cost},
+            )
+            entry = summarize(score_rollouts([clip], [rollout]))["per_clip"][0]
+            entry.update({"file": str(path), "seed": args.seed, "wall_s": round(result.wall_s, 1), "minutes_per_10_s": result.wall_s / 60 / (clip.duration_s / 10)})
+            report["clips"][f"{clip.name}@seed{args.seed}"] = entry
+            tqdm.write(f"{clip.name}: success {entry['success']}, tracked {entry['tracked_s']:.1f} s, G-MPJPE {entry['g_mpjpe_mm']:.0f} mm, {result.wall_s:.0f} s")
+            atomic_write_text(report_path, json.dumps(report, indent=2) + "\n")
+    finally:
+        tracker.close()
+    return 0
