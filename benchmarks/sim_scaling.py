@@ -1,6 +1,6 @@
 """Paired-simulation throughput over several world counts; one JSON per count plus a summary.
 
-    python benchmarks/sim_scaling.py --device cuda --worlds 1024 4096 8192 --out results/
+    python -m benchmarks.sim_scaling --device cuda --worlds 1024 4096 8192 --out results/
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 from reaction.io.files import atomic_write_text
-from tools.bench import BenchSimArgs, run_bench_sim
+from reaction.sim.throughput import SimThroughputConfig, measure_sim_throughput
 
 
 def main() -> None:
@@ -22,7 +22,7 @@ def main() -> None:
     args = parser.parse_args()
     summary = []
     for worlds in args.worlds:
-        result = run_bench_sim(BenchSimArgs(worlds=worlds, seconds=args.seconds, device=args.device, json=args.out / f"sim_{worlds}.json"))
+        result = measure_sim_throughput(SimThroughputConfig(worlds=worlds, seconds=args.seconds, device=args.device, json=args.out / f"sim_{worlds}.json"))
         summary.append({k: result[k] for k in ("worlds", "device_name", "pair_steps_per_s", "raw_solver_steps_per_s", "overhead_fraction", "min_pelvis_height_m", "nan")})
     atomic_write_text(args.out / "sim_summary.json", json.dumps(summary, indent=2) + "\n")
 

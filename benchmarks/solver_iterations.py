@@ -43,7 +43,8 @@ def run(args: SolverIterationsArgs) -> dict:
     from envs.rsl_rl_env import PairedTrackingVecEnv
     from reaction.motion.library import MotionLibrary
     from tasks.tracking.config import TrackingTaskConfig, make_tracking_env_config
-    from tools.tracker import torch_device, build_actor, load_clips, read_checkpoint
+    from tasks.tracking.clips import load_clips
+    from tasks.tracking.policy import build_actor, read_checkpoint, torch_device
 
     device = torch_device(args.device)
     saved = read_checkpoint(args.checkpoint)

@@ -44,7 +44,8 @@ def run(args: TrackerFailuresArgs) -> dict:
     from reaction.humanoid import skeleton as sk
     from reaction.motion.library import MotionLibrary
     from tasks.tracking.config import TrackingTaskConfig, make_tracking_env_config
-    from tools.tracker import build_actor, load_clips, read_checkpoint, torch_device
+    from tasks.tracking.clips import load_clips
+    from tasks.tracking.policy import build_actor, read_checkpoint, torch_device
 
     if args.num_envs < 2 or args.num_envs % 2:
         raise ValueError(f"--num-envs counts humanoids and must be even (two per world), got {args.num_envs}")

@@ -16,7 +16,7 @@ if [ ${#variants[@]} -eq 0 ]; then
   )
 fi
 mkdir -p "$out/clips"
-python -m tools.cli data convert --format bvh --device cuda --output "$out/clips" "$salsa" > "$out/convert.log" 2>&1 &
+python -m tools.cli data convert --format bvh --device cuda --out "$out/clips" "$salsa" > "$out/convert.log" 2>&1 &
 convert=$!
 python -m tools.cli train tracker --device cuda --num-envs 64 --max-iterations 2 --log-dir "$out/warmup" > "$out/warmup.log" 2>&1
 wait $convert || { echo "conversion failed"; exit 1; }

@@ -89,7 +89,7 @@ def test_demo_writes_scene_picture_and_metrics(tmp_path):
 
 
 def test_cli_data_builtin_info_export_render(tmp_path, capsys):
-    assert main(["data", "builtin", "--output", str(tmp_path / "clips")]) == 0
+    assert main(["data", "builtin", "--out", str(tmp_path / "clips")]) == 0
     clip_file = tmp_path / "clips" / "wave_and_wave_back.npz"
     assert main(["data", "info", str(clip_file)]) == 0
     assert '"persons": 2' in capsys.readouterr().out

@@ -181,6 +181,23 @@ def test_interhuman_raw_pickle_gives_standing_pair(tmp_path):
     assert np.allclose(clip.joint_angles, 0.0, atol=1e-6)
 
 
+def test_interhuman_raw_loader_refuses_a_pickle_that_would_run_code(tmp_path):
+    import os
+    import pickle
+
+    marker = tmp_path / "payload_ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    crafted = tmp_path / "crafted.pkl"
+    crafted.write_bytes(pickle.dumps({"person1": Payload(), "person2": {}}))
+    with pytest.raises(MotionDataError, match="refused to load posix.system|refused to load os.system"):
+        load_interhuman_raw(crafted)
+    assert not marker.exists()
+
+
 def test_amass_npz_maps_rotations_and_resamples_to_30fps(tmp_path):
     clip = load_amass(amass_npz(tmp_path / "walk_poses.npz", frames=61, fps=60.0))
     assert clip.num_persons == 1 and clip.num_frames == 31 and clip.fps == 30.0

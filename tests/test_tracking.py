@@ -161,7 +161,8 @@ def test_start_times_follow_failures_per_time_bin_and_old_failures_fade(env):
 
 
 def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_path):
-    from tools.tracker import EvalTrackerArgs, TrainTrackerArgs, load_policy, run_eval_tracker, run_train_tracker
+    from tasks.tracking.policy import load_policy
+    from tools.tracker import EvalTrackerArgs, TrainTrackerArgs, run_eval_tracker, run_train_tracker
 
     args = TrainTrackerArgs(num_envs=4, max_iterations=2, log_dir=tmp_path / "run")
     args.ppo.num_steps_per_env = 4
@@ -216,7 +217,8 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
 
 
 def test_bad_tracker_inputs_give_clear_errors(tmp_path):
-    from tools.tracker import load_clips, load_policy
+    from tasks.tracking.clips import load_clips
+    from tasks.tracking.policy import load_policy
 
     (tmp_path / "empty").mkdir()
     with pytest.raises(MotionDataError, match="no clip files"):

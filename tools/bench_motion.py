@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 
 from reaction.io.files import atomic_write_text
+from tools import checks
 
 
 @dataclass
@@ -20,6 +21,11 @@ class BenchMotionArgs:
     device: str = "cpu"
     repeats: int = 50
     json: Path | None = None
+
+    def check(self) -> None:
+        checks.at_least("--envs", self.envs, 1)
+        checks.at_least("--repeats", self.repeats, 1)
+        checks.usable_device("--device", self.device)
 
 
 def run_bench_motion(args: BenchMotionArgs) -> dict:

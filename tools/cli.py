@@ -31,21 +31,32 @@ COMMANDS: tuple[Command, ...] = (
     Command(("track",), "tools.track", "TrackArgs", "run_track", "track clips without training (sampling-based) and write the rollouts and PD targets"),
     Command(("eval", "tracker"), "tools.tracker", "EvalTrackerArgs", "run_eval_tracker", "track every clip to its end; success, G-MPJPE, MPJPE, acc/vel errors (JSON)"),
     Command(("plot", "training"), "tools.curve", "PlotTrainingArgs", "run_plot_training", "a training run's reward, episode length and steps/s: PNG + JSON summary"),
-    Command(("export", "usd"), "tools.inspect", "ExportUsdArgs", "run_export_usd", "write a clip or rollout as a USD scene"),
-    Command(("render",), "tools.inspect", "RenderArgs", "run_render", "render a clip or rollout to PNG / GIF / MP4"),
+    Command(("export", "usd"), "tools.scene", "ExportUsdArgs", "run_export_usd", "write a clip or rollout as a USD scene"),
+    Command(("render",), "tools.scene", "RenderArgs", "run_render", "render a clip or rollout to PNG / GIF / MP4"),
 )
 
 
 def _usage() -> str:
-    lines = ["usage: physreaction COMMAND [--help] [ARGS]", "", "commands:"]
+    lines = ["usage: physreaction COMMAND [--help] [--debug] [ARGS]", "", "--debug: show the traceback of an error", "", "commands:"]
     width = max(len(" ".join(c.words)) for c in COMMANDS)
     for command in COMMANDS:
         lines.append(f"  {' '.join(command.words):<{width}}  {command.summary}")
     return "\n".join(lines)
 
 
+# What a command raises for bad input or an unusable machine: one line on stderr, no traceback
+# (give --debug for it). Anything else is a bug and keeps its traceback.
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from reaction.motion.errors import MotionDataError
+    from reaction.sim import SimulationInputError
+
+    return (MotionDataError, SimulationInputError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError, RuntimeError)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0
@@ -56,8 +67,22 @@ def main(argv: list[str] | None = None) -> int:
 
             module = importlib.import_module(command.module)
             args_class = getattr(module, command.args_class)
-            args = tyro.cli(args_class, args=argv[n:], prog=f"physreaction {' '.join(command.words)}", description=command.summary)
-            result = getattr(module, command.runner)(args)
+            name = f"physreaction {' '.join(command.words)}"
+            args = tyro.cli(args_class, args=argv[n:], prog=name, description=command.summary)
+            try:
+                check = getattr(args, "check", None)
+                if check is not None:
+                    check()  # arguments are checked before any work starts and any output exists
+                result = getattr(module, command.runner)(args)
+            except _user_errors() as error:
+                if debug:
+                    raise
+                message = " ".join(str(error).split()) or type(error).__name__
+                print(f"{name}: error: {message}", file=sys.stderr)
+                return 1
+            except KeyboardInterrupt:
+                print(f"{name}: interrupted", file=sys.stderr)
+                return 130
             return result if isinstance(result, int) else 0
     print(f"physreaction: unknown command {' '.join(argv[:2])!r}\n", file=sys.stderr)
     print(_usage(), file=sys.stderr)

@@ -10,10 +10,11 @@ from typing import Annotated, Literal
 
 import tyro
 
-from reaction.io.files import atomic_write_text
+from reaction.io.files import atomic_write_text, remove_stale_temp_files
 from reaction.motion.clip import InteractionClip
 from reaction.motion.errors import MotionDataError
 from reaction.motion.retarget import RetargetConfig
+from tools import checks
 
 Format = Literal["bvh", "amass", "interhuman", "interhuman-raw", "chi3d", "chi3d-joints"]
 
@@ -30,7 +31,8 @@ class ConvertArgs:
 
     inputs: Annotated[tuple[Path, ...], tyro.conf.Positional]
     format: Format = "bvh"
-    output: Path = Path("clips")
+    out: Path = Path("clips")
+    """output folder: one clip file per clip, and conversion_report.json (merged with an earlier one)"""
     split: str = "all"
     """InterHuman split: train, val, test or all"""
     single: bool = False
@@ -40,6 +42,13 @@ class ConvertArgs:
     device: str = "cpu"
     """device for the retargeting IK"""
     retarget: RetargetConfig = field(default_factory=RetargetConfig)
+
+    def check(self) -> None:
+        checks.usable_device("--device", self.device)
+        if self.format not in ("interhuman",):
+            for path in self.inputs:
+                if not path.exists():
+                    raise FileNotFoundError(f"{path}: no such file or folder")
 
 
 @dataclass
@@ -53,7 +62,8 @@ class InfoArgs:
 class BuiltinArgs:
     """Write the built-in procedural interactions as clip files."""
 
-    output: Path = Path("clips/builtin")
+    out: Path = Path("clips/builtin")
+    """output folder"""
 
 
 def pair_bvh_files(paths: list[Path]) -> list[list[Path]]:
@@ -74,12 +84,13 @@ def run_convert(args: ConvertArgs) -> int:
     from reaction.motion.loaders import amass, chi3d, interhuman
 
     retarget = replace(args.retarget, device=args.device)
-    args.output.mkdir(parents=True, exist_ok=True)
+    _check_device(args.device)
+    remove_stale_temp_files(args.out)  # left by a killed earlier run
     jobs: list[tuple[str, object]] = []
     if args.format == "bvh":
         files = [p for p in _expand(args.inputs) if p.name.endswith((".bvh", ".bvh.xz", ".bvh.gz"))]
         groups = [[p] for p in files] if args.single else pair_bvh_files(files)
-        jobs = [(g[0].name.split(".")[0], lambda g=g: _bvh_job(g, args.skeleton, retarget)) for g in groups]
+        jobs = [(g[0].name.split(".")[0], lambda g=g: _bvh_job(g, args.skeleton, retarget, args.single)) for g in groups]
     elif args.format == "interhuman":
         for root in args.inputs:
             for clip_id in interhuman.interhuman_ids(root, args.split):
@@ -100,7 +111,7 @@ def run_convert(args: ConvertArgs) -> int:
             report.append({"name": name, "error": str(error)})
             tqdm.write(f"skipped: {error}")
             continue
-        out = clip.save(args.output / f"{clip.name}.npz")
+        out = clip.save(args.out / f"{clip.name}.npz")
         entry = {"name": clip.name, "file": str(out), "frames": clip.num_frames, "persons": clip.num_persons, "joint_motion": clip.joint_motion()}
         for warning in clip.joint_motion_warnings():
             tqdm.write(f"warning: {clip.name}: {warning}")
@@ -109,19 +120,47 @@ def run_convert(args: ConvertArgs) -> int:
             tqdm.write(f"{clip.name}: mean {entry['mean_error_mm']:.1f} mm, max {entry['max_error_mm']:.1f} mm")
         report.append(entry)
     converted = [r for r in report if "error" not in r]
-    summary = {"format": args.format, "converted": len(converted), "failed": failures, "clips": report}
-    errors = [r["mean_error_mm"] for r in converted if "mean_error_mm" in r]
+    if converted or args.out.is_dir():
+        _merge_report(args.out / "conversion_report.json", args.format, report)
+    print(f"converted {len(converted)} clips into {args.out} ({failures} failed); report: {args.out / 'conversion_report.json'}")
+    if failures and not converted:
+        first = report[0]["error"]
+        raise MotionDataError(", ".join(map(str, args.inputs)), first if failures == 1 else f"none of the {failures} inputs converted; the first: {first}")
+    return 0
+
+
+def _merge_report(path: Path, format: str, entries: list[dict]) -> None:
+    """conversion_report.json: this run's entries replace earlier ones of the same clip, others stay."""
+    previous = json.loads(path.read_text()) if path.is_file() else {}
+    clips = {entry["name"]: entry for entry in previous.get("clips", [])}
+    clips.update({entry["name"]: {**entry, "format": format} for entry in entries})
+    merged = sorted(clips.values(), key=lambda entry: entry["name"])
+    converted = [entry for entry in merged if "error" not in entry]
+    summary = {"converted": len(converted), "failed": len(merged) - len(converted), "clips": merged}
+    errors = [entry["mean_error_mm"] for entry in converted if "mean_error_mm" in entry]
     if errors:
         summary["mean_error_mm"] = sum(errors) / len(errors)
-        summary["worst_error_mm"] = max(r["max_error_mm"] for r in converted if "max_error_mm" in r)
-    atomic_write_text(args.output / "conversion_report.json", json.dumps(summary, indent=2) + "\n")
-    print(f"converted {len(converted)} clips into {args.output} ({failures} failed); report: {args.output / 'conversion_report.json'}")
-    return 1 if failures and not converted else 0
+        summary["worst_error_mm"] = max(entry["max_error_mm"] for entry in converted if "max_error_mm" in entry)
+    atomic_write_text(path, json.dumps(summary, indent=2) + "\n")
 
 
-def _bvh_job(group, skeleton, retarget):
+def _check_device(name: str) -> None:
+    """Refuse an unusable torch device before any work starts."""
+    import torch
+
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"--device {name!r}: not a device name (cpu, cuda, cuda:N)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {name}: this machine has no CUDA device")
+
+
+def _bvh_job(group, skeleton, retarget, single: bool):
     from reaction.motion.loaders import bvh_pairs
 
+    if len(group) == 1 and not single:
+        raise MotionDataError(group[0], "no partner file found (e.g. 60_01 pairs with 61_01); give --single to convert one-person clips")
     clip, report = bvh_pairs.convert_bvh_group(group, family=skeleton, retarget=retarget)
     return clip, report.summary()
 
@@ -146,6 +185,8 @@ def _expand(inputs) -> list[Path]:
 
 
 def run_info(args: InfoArgs) -> int:
+    if not args.files:
+        raise MotionDataError("<none>", "give at least one clip file")
     for path in args.files:
         clip = InteractionClip.load(path)
         print(json.dumps({"file": str(path), **clip.describe()}, indent=2))
@@ -158,5 +199,5 @@ def run_builtin(args: BuiltinArgs) -> int:
     from reaction.motion.procedural import builtin_clips
 
     for clip in builtin_clips():
-        print(f"wrote {clip.save(args.output / f'{clip.name}.npz')} ({clip.num_frames} frames)")
+        print(f"wrote {clip.save(args.out / f'{clip.name}.npz')} ({clip.num_frames} frames)")
     return 0

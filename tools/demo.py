@@ -1,9 +1,10 @@
 """`physreaction demo`: the main job on a built-in interaction pair.
 
 Writes into the output folder: the USD scene, a contact-sheet picture and a JSON of metrics.
-With the tracker checkpoint (assets/tracker/tracker.pt by default) both partners are simulated
-in one Newton world and tracked; the reference appears in the scene as a translucent ghost.
-Without one the pair is played kinematically from the reference (the JSON says so in "mode").
+With a tracker checkpoint (the package's assets/tracker/tracker.pt, else its in-progress one)
+both partners are simulated in one Newton world and tracked; the reference appears in the scene
+as a translucent ghost. With --kinematic, or where the package holds no checkpoint, the pair is
+played from the reference without simulation (the JSON says which in "mode").
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from reaction.io.render import render_motion
 from reaction.io.usd import export_usd
 from reaction.motion.procedural import BUILTIN_INTERACTIONS
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "assets" / "tracker" / "tracker.pt"
+ASSETS = Path(__file__).resolve().parents[1] / "assets" / "tracker"
 
 
 @dataclass
@@ -27,37 +28,52 @@ class DemoArgs:
 
     interaction: str = "approach_handshake"
     """one of: approach_handshake, high_five, wave_and_wave_back, push_and_step_back"""
-    out: Path = Path("physreaction_demo")
+    out: Path = Path("outputs/demo")
     """output folder"""
-    checkpoint: Path = DEFAULT_CHECKPOINT
-    """tracker checkpoint; missing means kinematic playback"""
+    checkpoint: Path | None = None
+    """tracker checkpoint (default: the package's tracker.pt, else its in-progress one); --kinematic plays the reference instead"""
+    kinematic: bool = False
+    """play the reference clip without simulation"""
     device: str = "cpu"
+
+    def check(self) -> None:
+        if self.interaction not in BUILTIN_INTERACTIONS:
+            raise ValueError(f"unknown interaction {self.interaction!r}; choose from {', '.join(BUILTIN_INTERACTIONS)}")
+        if self.checkpoint is not None and not self.checkpoint.is_file():
+            raise FileNotFoundError(f"--checkpoint {self.checkpoint}: no such file")
+
+    def resolved_checkpoint(self) -> Path | None:
+        """The checkpoint the demo simulates with; None: kinematic playback."""
+        if self.kinematic:
+            return None
+        if self.checkpoint is not None:
+            return self.checkpoint
+        return next((p for p in (ASSETS / "tracker.pt", ASSETS / "in_progress" / "tracker.pt") if p.is_file()), None)
 
 
 def run_demo(args: DemoArgs) -> int:
-    if args.interaction not in BUILTIN_INTERACTIONS:
-        raise SystemExit(f"unknown interaction {args.interaction!r}; choose from {', '.join(BUILTIN_INTERACTIONS)}")
     start = time.perf_counter()
     clip = BUILTIN_INTERACTIONS[args.interaction]()
-    args.out.mkdir(parents=True, exist_ok=True)
-    clip_path = clip.save(args.out / f"{clip.name}.npz")
+    checkpoint = args.resolved_checkpoint()
     ghost = {}
     tracking = None
-    if args.checkpoint.is_file():
+    if checkpoint is not None:
         from tasks.tracking.evaluation import summarize
-        from tools.tracker import track_clips
+        from tasks.tracking.policy import track_clips
 
         mode = "tracked-simulation"
-        print(f"demo: {clip.name} ({clip.duration_s:.1f} s): tracking both partners in Newton with {args.checkpoint}")
-        rollout = track_clips(args.checkpoint, [clip], args.device)
+        print(f"demo: {clip.name} ({clip.duration_s:.1f} s): simulating both partners in Newton, tracked by {checkpoint}")
+        rollout = track_clips(checkpoint, [clip], args.device)
         shown = rollout.recorded[0]
-        shown.save(args.out / f"{shown.name}.npz")
         ghost = {"reference_body_pos_w": clip.body_pos_w, "reference_body_quat_w": clip.body_quat_w}
         tracking = summarize(rollout)
     else:
         mode = "kinematic-reference"
         shown = clip
-        print(f"demo: {clip.name} ({clip.duration_s:.1f} s): no tracker checkpoint at {args.checkpoint}, so the reference is played kinematically")
+        print(f"demo: {clip.name} ({clip.duration_s:.1f} s): playing the reference kinematically (no simulation)")
+    clip_path = clip.save(args.out / f"{clip.name}.npz")
+    if shown is not clip:
+        shown.save(args.out / f"{shown.name}.npz")
     scene = export_usd(args.out / f"{clip.name}.usd", shown.body_pos_w, shown.body_quat_w, clip.fps, source=f"builtin:{clip.name}", **ghost)
     picture = render_motion(shown.body_pos_w, shown.body_quat_w, clip.fps, f"{clip.name} ({mode})", args.out / f"{clip.name}.png")
     metrics = {

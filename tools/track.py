@@ -11,6 +11,7 @@ from typing import Literal
 from reaction.io.files import atomic_write_text
 from tasks.tracking.clips import load_clips
 from tasks.tracking.sampling import SamplingTrackerConfig
+from tools import checks
 
 
 @dataclass
@@ -36,6 +37,12 @@ class TrackArgs:
     threads: int | None = None
     """CPU threads for the rollouts (default: all cores)"""
     sampling: SamplingTrackerConfig = field(default_factory=SamplingTrackerConfig)
+
+    def check(self) -> None:
+        checks.at_least("--samples", self.samples, 1)
+        checks.at_least("--threads", self.threads, 1)
+        if not self.motions and not self.builtin:
+            raise ValueError("nothing to track: give --motions or --builtin")
 
 
 def run_track(args: TrackArgs) -> int:

@@ -9,12 +9,31 @@ from collections.abc import Iterator
 from pathlib import Path
 
 
+TEMP_MARKER = ".tmp"
+
+
+def is_temp_file(path: str | os.PathLike) -> bool:
+    """True for the hidden temporary files of ``atomic_path`` ('.NAME.XXXX.tmp.SUFFIX'), which a
+    killed job can leave behind: folder scans skip them."""
+    name = Path(path).name
+    return name.startswith(".") and TEMP_MARKER + "." in name + "."
+
+
+def remove_stale_temp_files(folder: str | os.PathLike) -> list[Path]:
+    """Delete the temporary files a killed run left in ``folder`` (not recursive); returns them."""
+    folder = Path(folder)
+    stale = [p for p in folder.iterdir() if p.is_file() and is_temp_file(p)] if folder.is_dir() else []
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it over ``path`` only if the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + "".join(path.suffixes), dir=path.parent)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_MARKER + "".join(path.suffixes), dir=path.parent)
     os.close(fd)
     tmp = Path(tmp_name)
     # mkstemp creates 0600 files; give the result the permissions a plain open() would.

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from reaction.io.files import is_temp_file
 from reaction.math import quat_slerp
 from reaction.motion.clip import InteractionClip
 from reaction.motion.errors import MotionDataError
@@ -44,7 +45,7 @@ def find_clip_files(inputs: list[str | os.PathLike]) -> list[Path]:
     for item in inputs:
         path = Path(item)
         if path.is_dir():
-            found = sorted(path.rglob("*.npz"))
+            found = sorted(p for p in path.rglob("*.npz") if not is_temp_file(p))
             if not found:
                 raise MotionDataError(path, "folder holds no clip files (*.npz)")
             files.extend(found)

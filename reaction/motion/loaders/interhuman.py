@@ -9,13 +9,13 @@ the actor, person 2 the reactor. Processed arrays are z-up, 30 fps: 62 joint pos
 from __future__ import annotations
 
 import os
-import pickle
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from reaction.humanoid import skeleton as sk
+from reaction.io.safe_pickle import load_data_pickle
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 from reaction.motion.errors import MotionDataError
 from reaction.motion.grounding import grounded_clip
@@ -88,7 +88,7 @@ def load_interhuman_raw(path: str | os.PathLike, fps: float = CANONICAL_FPS) -> 
     path = Path(path)
     try:
         with open(path, "rb") as handle:
-            data = pickle.load(handle)
+            data = load_data_pickle(handle)
     except FileNotFoundError:
         raise MotionDataError(path, "file does not exist") from None
     except Exception as error:

@@ -11,6 +11,7 @@ import tyro
 from reaction.io.render import render_motion
 from reaction.io.usd import export_usd
 from reaction.motion.clip import InteractionClip
+from tools import checks
 
 
 @dataclass
@@ -24,6 +25,10 @@ class ExportUsdArgs:
     reference: Path | None = None
     """optional kinematic reference clip, shown as a translucent ghost"""
 
+    def check(self) -> None:
+        checks.existing_file("input", self.input)
+        checks.existing_file("--reference", self.reference)
+
 
 @dataclass
 class RenderArgs:
@@ -34,6 +39,11 @@ class RenderArgs:
     width: int = 1200
     height: int = 800
     title: str | None = None
+
+    def check(self) -> None:
+        checks.at_least("--width", self.width, 16)
+        checks.at_least("--height", self.height, 16)
+        checks.existing_file("input", self.input)
 
 
 def run_export_usd(args: ExportUsdArgs) -> int:
