@@ -202,9 +202,9 @@ class PairedMotionEnv:
         log: dict[str, torch.Tensor] = {}
         reward = torch.zeros(self.num_worlds, HUMANOIDS_PER_WORLD, device=self.device)
         for term in self.config.rewards:
-            value = term.function(self)
-            reward = reward + term.weight * value
-            log[f"Reward/{term.name}"] = value.mean()
+            weighted = term.weight * term.function(self)
+            reward = reward + weighted
+            log[f"Reward/{term.name}"] = weighted.mean()  # its share of the per-step reward
 
         failed = torch.zeros(self.num_worlds, HUMANOIDS_PER_WORLD, dtype=torch.bool, device=self.device)
         timed_out = torch.zeros_like(failed)

@@ -135,3 +135,71 @@ def chi3d_smplx_json(path: Path, frames: int = 50) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data))
     return path
+
+
+# CMU's 31-joint BVH skeleton: (joint, parent, humanoid body it stands for or None). The joints
+# CMU has and the humanoid has not (hip joints, lower neck, thumbs, finger tips) sit at their
+# parent with zero offset and no rotation, so the humanoid's motion is the file's motion.
+CMU_JOINTS = (
+    ("Hips", None, "Pelvis"),
+    ("LHipJoint", "Hips", None), ("LeftUpLeg", "LHipJoint", "L_Hip"), ("LeftLeg", "LeftUpLeg", "L_Knee"),
+    ("LeftFoot", "LeftLeg", "L_Ankle"), ("LeftToeBase", "LeftFoot", "L_Toe"),
+    ("RHipJoint", "Hips", None), ("RightUpLeg", "RHipJoint", "R_Hip"), ("RightLeg", "RightUpLeg", "R_Knee"),
+    ("RightFoot", "RightLeg", "R_Ankle"), ("RightToeBase", "RightFoot", "R_Toe"),
+    ("LowerBack", "Hips", "Torso"), ("Spine", "LowerBack", "Spine"), ("Spine1", "Spine", "Chest"),
+    ("Neck", "Spine1", None), ("Neck1", "Neck", "Neck"), ("Head", "Neck1", "Head"),
+    ("LeftShoulder", "Spine1", "L_Thorax"), ("LeftArm", "LeftShoulder", "L_Shoulder"), ("LeftForeArm", "LeftArm", "L_Elbow"),
+    ("LeftHand", "LeftForeArm", "L_Wrist"), ("LeftFingerBase", "LeftHand", "L_Hand"), ("LeftHandIndex1", "LeftFingerBase", None),
+    ("LThumb", "LeftHand", None),
+    ("RightShoulder", "Spine1", "R_Thorax"), ("RightArm", "RightShoulder", "R_Shoulder"), ("RightForeArm", "RightArm", "R_Elbow"),
+    ("RightHand", "RightForeArm", "R_Wrist"), ("RightFingerBase", "RightHand", "R_Hand"), ("RightHandIndex1", "RightFingerBase", None),
+    ("RThumb", "RightHand", None),
+)  # fmt: skip
+
+
+def anatomical_motion(frames: int = 90, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One humanoid's (1, T, ...) root pose and hinge angles: large, smooth swings that stay in
+    the anatomical ranges (knees, hips and elbows bend far, the trunk turns)."""
+    from reaction.humanoid import skeleton as sk
+
+    generator = torch.Generator().manual_seed(seed)
+    lower = torch.as_tensor(sk.DOF_LOWER_RAD, dtype=torch.float64)
+    upper = torch.as_tensor(sk.DOF_UPPER_RAD, dtype=torch.float64)
+    centre, half = (lower + upper) / 2, (upper - lower).clamp(max=2.0) / 2
+    phase = torch.rand(NUM_DOFS, generator=generator, dtype=torch.float64) * 6.28
+    speed = 0.5 + torch.rand(NUM_DOFS, generator=generator, dtype=torch.float64)
+    t = torch.arange(frames, dtype=torch.float64)[:, None] / 30.0
+    angles = (centre + 0.8 * half * torch.sin(speed * 2 * torch.pi * t / 3 + phase))[None]
+    root_pos = torch.tensor([0.0, 0.0, 0.93], dtype=torch.float64).expand(1, frames, 3).clone()
+    root_pos[..., 0] = torch.linspace(0, 0.5, frames)
+    yaw = torch.linspace(0, 1.5, frames, dtype=torch.float64)[None]
+    root_quat = torch.stack([torch.zeros_like(yaw), torch.zeros_like(yaw), torch.sin(yaw / 2), torch.cos(yaw / 2)], -1)
+    return root_pos, root_quat, angles
+
+
+def cmu_bvh(path: Path, frames: int = 90, seed: int = 0) -> tuple[Path, torch.Tensor]:
+    """A y-up BVH on CMU's skeleton whose motion is a known humanoid motion (anatomical_motion);
+    returns the file and the humanoid's (T, 24, 3) body positions (m) it shows."""
+    from reaction.humanoid import skeleton as sk
+    from reaction.math import quat_to_euler_xyz
+
+    root_pos, root_quat, angles = anatomical_motion(frames, seed)
+    names = [j for j, _, _ in CMU_JOINTS]
+    parents = [-1 if p is None else names.index(p) for _, p, _ in CMU_JOINTS]
+    offsets = np.zeros((len(names), 3))
+    columns = [root_pos[0][:, [1, 2, 0]].numpy()]
+    root_euler = quat_to_euler_xyz(root_quat[0]).numpy()
+    columns.append(np.degrees(root_euler))
+    joint_angles = angles[0].reshape(frames, sk.NUM_BODIES - 1, 3).numpy()
+    for index, (_, parent, body) in enumerate(CMU_JOINTS[1:], start=1):
+        if body is None:
+            columns.append(np.zeros((frames, 3)))
+            continue
+        b = sk.body_index(body)
+        o = sk.BODY_OFFSETS[b]
+        offsets[index] = [o[1], o[2], o[0]]  # z-up (x fwd, y left, z up) -> y-up (x left, y up, z fwd)
+        # Our intrinsic x, y, z hinges are rotations about the y-up file's Z, X, Y axes, in that order.
+        columns.append(np.degrees(joint_angles[:, b - 1]))
+    write_bvh(path, names, parents, offsets, np.concatenate(columns, axis=1))
+    positions, _ = HumanoidKinematics(dtype=torch.float64).forward(root_pos[0], root_quat[0], angles[0])
+    return path, positions

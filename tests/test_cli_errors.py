@@ -11,10 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
+from motion_fixtures import humanoid_bvh
 
 from tools.cli import main
-
-from motion_fixtures import humanoid_bvh
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from motion_fixtures import amass_npz, chi3d_smplx_json, humanoid_bvh, interhuman_root, smooth_motion
+from motion_fixtures import amass_npz, chi3d_smplx_json, cmu_bvh, humanoid_bvh, interhuman_root, smooth_motion
 
 from reaction.humanoid import NUM_DOFS, HumanoidKinematics
 from reaction.humanoid import skeleton as sk
@@ -305,3 +305,18 @@ def test_builtin_interactions_are_kinematically_plausible():
         low, high = expected_overlap[clip.name]
         assert low < deepest < high, (clip.name, deepest)
         assert (touching >= 15) == (low >= 0), (clip.name, touching)  # they touch for half a second or more
+
+
+def test_cmu_skeleton_bvh_retargets_continuously_and_inside_the_anatomical_ranges(tmp_path):
+    """A CMU-skeleton file of a known humanoid motion with large swings (knees and elbows bent
+    far, the body turning): the retargeted hinges never jump (the IK once wrapped angles and
+    drifted into the XYZ decomposition's second, non-anatomical solution) and stay in range."""
+    from reaction.motion.loaders.bvh_pairs import convert_bvh_group
+
+    path, positions = cmu_bvh(tmp_path / "cmu_01.bvh", frames=90)
+    clip, report = convert_bvh_group([path], family="cmu")
+    assert clip.metadata["skeleton_family"] == "cmu"
+    motion = clip.joint_motion()
+    assert motion["max_jump_rad"] < 1.0, motion
+    assert motion["values_outside_range"] == 0, motion
+    assert report.mean_error_mm < 25.0, report.summary()

@@ -6,9 +6,8 @@ import numpy as np
 import torch
 
 from reaction.math import quat_conjugate, quat_from_euler_xyz, quat_mul
-from reaction.motion.loaders.bvh_pairs import convert_bvh_group
+from reaction.motion.loaders.bvh_pairs import convert_bvh_group, pair_bvh_files
 from reaction.motion.retarget import RetargetConfig
-from tools.data import pair_bvh_files
 
 
 def test_all_salsa_pairs_convert_with_small_error_and_partners_in_one_frame(salsa_dir):
@@ -31,4 +30,7 @@ def test_all_salsa_pairs_convert_with_small_error_and_partners_in_one_frame(sals
         step = quat_mul(quat_conjugate(local_quat[:, :-1]), local_quat[:, 1:])
         turn = 2 * torch.atan2(step[..., :3].norm(dim=-1), step[..., 3].abs())
         assert (turn > 0.5).any(-1).double().mean() < 0.02, clip.name
+        # Continuous hinges inside the humanoid's anatomical ranges: no wrap, no flipped solution.
+        motion = clip.joint_motion()
+        assert motion["max_jump_rad"] < 1.0 and motion["values_outside_range"] == 0, (clip.name, motion)
     assert np.mean(means) < 40.0

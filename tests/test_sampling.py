@@ -75,8 +75,17 @@ def test_window_search_tracks_better_than_plain_reference_pd_and_replays_exactly
     # The returned states are the replay of the returned targets from the first state.
     _, replay, _ = tracker.engine.advance(first, result.pd_targets[None])
     assert np.array_equal(replay[0], result.physics[1:])
-    # So are the rollout clip's poses.
+    # So are the rollout clip's poses, and the project's own simulation follows the same physics.
     assert np.allclose(result.rollout_clip.joint_angles[:, 1:], np.moveaxis(tracker.engine.coordinates(replay[0]).joint_angles, 0, 1), atol=1e-6)
+    sim = PairedSimulation(SimConfig(num_worlds=1, cpu_solver="mujoco", solver=SolverConfig(iterations=10)))
+    c = tracker.engine.coordinates(result.physics[:1])
+    as_tensor = lambda a: torch.from_numpy(np.ascontiguousarray(a)).float()  # noqa: E731
+    sim.reset_worlds(torch.tensor([0]), as_tensor(c.root_pos_w), as_tensor(c.root_quat_w), as_tensor(c.joint_angles),
+                     as_tensor(c.root_lin_vel_w), as_tensor(c.root_ang_vel_w), as_tensor(c.joint_velocities))  # fmt: skip
+    for t in range(10):
+        sim.step(as_tensor(result.pd_targets[None, t]))
+    expected = tracker.engine.coordinates(result.physics[10]).root_pos_w
+    assert np.abs(sim.root_pos_w[0].numpy() - expected).max() < 1e-4  # float32 state there, float64 here
 
 
 def test_a_seed_reproduces_the_search(tracker):

@@ -225,3 +225,15 @@ def test_noisy_pd_targets_keep_the_simulation_finite_and_slow():
         assert torch.isfinite(sim.joint_q).all() and torch.isfinite(sim.joint_qd).all()
         fastest = max(fastest, float(sim.joint_velocities.abs().max()))
     assert fastest < 50.0, fastest
+
+
+def test_reset_of_some_worlds_sets_exactly_the_given_rotations():
+    """A turned humanoid is reset to its rotation, not to half of it (a unit quaternion must not
+    be added to the rotations of the worlds being reset)."""
+    sim = PairedSimulation(SimConfig(num_worlds=2))
+    state = sim.default_reset_state(1)
+    turned = torch.tensor([0.0, 0.0, 1.0, 0.0])  # half a turn about z
+    state["root_quat_w"][0, 1] = turned
+    sim.reset_worlds(torch.tensor([1]), **state)
+    assert torch.allclose(sim.root_quat_w[1, 1], turned) and torch.allclose(sim.root_quat_w[1, 0], torch.tensor([0.0, 0.0, 0.0, 1.0]))
+    assert torch.allclose(sim.root_quat_w[0], torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(2, 4))  # not reset: unchanged

@@ -21,13 +21,18 @@ REWARD_TAG = "Train/mean_reward"
 EPISODE_LENGTH_TAG = "Train/mean_episode_length"
 THROUGHPUT_TAG = "Perf/total_fps"
 TERMINATION_TAG = "Termination/far_from_reference"
+LEARNING_RATE_TAG = "Loss/learning_rate"
+VALUE_LOSS_TAG = "Loss/value"
+ACTION_STD_TAG = "Policy/mean_std"
+REWARD_TERM_PREFIX = "Reward/"
 WARMUP_ITERATIONS = 3
 """iterations left out of the steady-state throughput: the first ones compile kernels and capture graphs"""
 
 
 @dataclass
 class PlotTrainingArgs:
-    """Plot mean reward, episode length, early terminations and env steps/s over iterations; summarise them as JSON."""
+    """Plot reward, episode length, early terminations, env steps/s, learning rate, value loss,
+    action std and each reward term over iterations; summarise them as JSON."""
 
     runs: Annotated[tuple[Path, ...], tyro.conf.Positional]
     """training log directories, or their scalars.jsonl files; several: one line each"""
@@ -102,19 +107,37 @@ def plot_curves(runs: dict[str, dict[str, list[tuple[int, float]]]], out: Path, 
     import matplotlib.pyplot as plt
 
     panels = [
-        (REWARD_TAG, "mean episode reward"),
-        (EPISODE_LENGTH_TAG, "mean episode length (steps)"),
-        (TERMINATION_TAG, "early terminations per humanoid step"),
-        (THROUGHPUT_TAG, "env steps / s"),
+        (REWARD_TAG, "mean episode reward", "linear"),
+        (EPISODE_LENGTH_TAG, "mean episode length (steps)", "linear"),
+        (TERMINATION_TAG, "early terminations per humanoid step", "linear"),
+        (THROUGHPUT_TAG, "env steps / s", "linear"),
+        (LEARNING_RATE_TAG, "learning rate (adaptive KL schedule)", "log"),
+        (VALUE_LOSS_TAG, "value loss", "log"),
+        (ACTION_STD_TAG, "action std (action units)", "linear"),
+        (REWARD_TERM_PREFIX, "reward terms (weighted, mean per step)", "linear"),
     ]
-    figure, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.6))
-    for axis, (tag, label) in zip(axes, panels):
-        for name, series in runs.items():
-            points = series.get(tag, [])
-            axis.plot([p[0] for p in points], [p[1] for p in points], linewidth=1.2, label=name)
+    columns = 4
+    figure, grid = plt.subplots(2, columns, figsize=(4.6 * columns, 7.2))
+    axes = grid.flatten()
+    styles = ("-", "--", ":", "-.")
+    for axis, (tag, label, scale) in zip(axes, panels):
+        for index, (name, series) in enumerate(runs.items()):
+            tags = sorted(t for t in series if t.startswith(tag)) if tag == REWARD_TERM_PREFIX else [tag]
+            for term in tags:
+                points = series.get(term, [])
+                if not points:
+                    continue
+                term_label = term[len(REWARD_TERM_PREFIX) :] if tag == REWARD_TERM_PREFIX else name
+                if tag == REWARD_TERM_PREFIX and len(runs) > 1:
+                    term_label = f"{name}: {term_label}"
+                axis.plot([p[0] for p in points], [p[1] for p in points], styles[index % len(styles)] if tag == REWARD_TERM_PREFIX else "-", linewidth=1.2, label=term_label)
         axis.set_xlabel("PPO iteration")
         axis.set_title(label)
+        values = [v for series in runs.values() for _, v in series.get(tag, [])]
+        if scale == "log" and values and min(values) > 0:
+            axis.set_yscale("log")
         axis.grid(alpha=0.3)
+    axes[-1].legend(fontsize=6)
     if len(runs) > 1:
         axes[0].legend(fontsize=8)
     figure.suptitle(title)

@@ -66,22 +66,12 @@ class BuiltinArgs:
     """output folder"""
 
 
-def pair_bvh_files(paths: list[Path]) -> list[list[Path]]:
-    """Group files '<subject>_<take>.bvh*' by take; subjects sort so the lowest is the actor."""
-    groups: dict[str, list[Path]] = {}
-    for path in sorted(paths):
-        stem = path.name.split(".")[0]
-        _, _, take = stem.partition("_")
-        groups.setdefault(take or stem, []).append(path)
-    return [groups[k] for k in sorted(groups)]
-
-
 def run_convert(args: ConvertArgs) -> int:
     from dataclasses import replace
 
     from tqdm import tqdm
 
-    from reaction.motion.loaders import amass, chi3d, interhuman
+    from reaction.motion.loaders import amass, bvh_pairs, chi3d, interhuman
 
     retarget = replace(args.retarget, device=args.device)
     _check_device(args.device)
@@ -89,7 +79,7 @@ def run_convert(args: ConvertArgs) -> int:
     jobs: list[tuple[str, object]] = []
     if args.format == "bvh":
         files = [p for p in _expand(args.inputs) if p.name.endswith((".bvh", ".bvh.xz", ".bvh.gz"))]
-        groups = [[p] for p in files] if args.single else pair_bvh_files(files)
+        groups = [[p] for p in files] if args.single else bvh_pairs.pair_bvh_files(files)
         jobs = [(g[0].name.split(".")[0], lambda g=g: _bvh_job(g, args.skeleton, retarget, args.single)) for g in groups]
     elif args.format == "interhuman":
         for root in args.inputs:

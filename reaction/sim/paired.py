@@ -407,9 +407,11 @@ class PairedSimulation:
             self._check_tensor(name, value, (n, H, width))
             full[name] = torch.zeros(self.num_worlds, H, width, device=self.torch_device)
             full[name][world_ids] = value
-        full["root_quat_w"][..., 3] += 1.0  # identity where no world is reset (masked out anyway)
         mask = torch.zeros(self.num_worlds, dtype=torch.bool, device=self.torch_device)
         mask[world_ids] = True
+        # A unit quaternion where no world is reset (masked out below); adding it to the reset
+        # worlds' rotations instead would halve their angles after normalisation.
+        full["root_quat_w"][~mask, :, 3] = 1.0
         self.reset_masked(mask, **full)
 
     def reset_masked(

@@ -48,6 +48,16 @@ class RetargetReport:
         return out
 
 
+def pair_bvh_files(paths: list[Path]) -> list[list[Path]]:
+    """Group files '<subject>_<take>.bvh*' by take; subjects sort so the lowest is the actor."""
+    groups: dict[str, list[Path]] = {}
+    for path in sorted(paths):
+        stem = path.name.split(".")[0]
+        _, _, take = stem.partition("_")
+        groups.setdefault(take or stem, []).append(path)
+    return [groups[k] for k in sorted(groups)]
+
+
 def mapped_positions(motion: BvhMotion, mapping: SkeletonMap) -> tuple[np.ndarray, list[int], list[float]]:
     """(T, K, 3) z-up positions (file units) of the mapped joints, their body indices and weights."""
     positions = motion.joint_positions()
