@@ -24,15 +24,21 @@ Term = Callable[["PairedMotionEnv"], torch.Tensor]
 
 @dataclass
 class RewardTerm:
+    """reward += weight * function(env, **params), a (W, H) tensor; a zero weight skips the term."""
+
     name: str
-    function: Term  # -> (W, H)
+    function: Callable[..., torch.Tensor]
     weight: float
+    params: dict = field(default_factory=dict)
 
 
 @dataclass
 class TerminationTerm:
+    """function(env, **params) -> (W, H) bool; any humanoid ends its world's episode."""
+
     name: str
-    function: Term  # -> (W, H) bool; any humanoid ends its world's episode
+    function: Callable[..., torch.Tensor]
+    params: dict = field(default_factory=dict)
     time_out: bool = False  # True: a time limit, the value is bootstrapped
 
 
@@ -85,6 +91,8 @@ class PairedMotionEnv:
         self.bin_failures = torch.zeros(library.num_bins, device=self.device)
         self.nan_resets = torch.zeros((), dtype=torch.long, device=self.device)
         self.exploded_resets = torch.zeros((), dtype=torch.long, device=self.device)
+        self.episode_reward_sums: dict[str, torch.Tensor] = {}
+        self.episode_reward_means: dict[str, torch.Tensor] = {}
         # (H, 24, 8, 3) and (H, 24): the collision geometry of actor and reactor, for reset lifting.
         geometry = [collision_points_b(humanoid) for humanoid in (config.sim.actor, config.sim.reactor)]
         self._collision_points_b = torch.stack([points for points, _ in geometry]).to(self.device)
@@ -202,14 +210,17 @@ class PairedMotionEnv:
         log: dict[str, torch.Tensor] = {}
         reward = torch.zeros(self.num_worlds, HUMANOIDS_PER_WORLD, device=self.device)
         for term in self.config.rewards:
-            weighted = term.weight * term.function(self)
+            if term.weight == 0.0:
+                continue
+            weighted = term.weight * term.function(self, **term.params)
             reward = reward + weighted
+            self.episode_reward_sums[term.name] = self.episode_reward_sums.get(term.name, torch.zeros_like(weighted)) + weighted
             log[f"Reward/{term.name}"] = weighted.mean()  # its share of the per-step reward
 
         failed = torch.zeros(self.num_worlds, HUMANOIDS_PER_WORLD, dtype=torch.bool, device=self.device)
         timed_out = torch.zeros_like(failed)
         for term in self.config.terminations:
-            fired = term.function(self)
+            fired = term.function(self, **term.params)
             log[f"Termination/{term.name}"] = fired.float().mean()
             if term.time_out:
                 timed_out |= fired
@@ -240,6 +251,16 @@ class PairedMotionEnv:
             self.bin_failures.mul_(self.config.hard_motion_decay)
             failure_bins = self.library.time_bins(self.clip_ids, self.clip_time)
             self.bin_failures.index_add_(0, failure_bins, failed.any(-1).float())
+        # Per-episode sum of each reward term, averaged over recently ended episodes (an average
+        # that moves only on steps where episodes end, so that steps without any do not dilute it).
+        ended = world_done[:, None].expand_as(reward).float()
+        episodes = ended.sum()
+        for name, sums in self.episode_reward_sums.items():
+            mean = (sums * ended).sum() / episodes.clamp_min(1.0)
+            previous = self.episode_reward_means.get(name, mean)
+            self.episode_reward_means[name] = torch.where(episodes > 0, 0.9 * previous + 0.1 * mean, previous)
+            log[f"Episode_Reward/{name}"] = self.episode_reward_means[name]
+            sums.mul_(1.0 - ended)
         if auto_reset:
             self.reset(world_done)
         return self.observations(), reward, world_done, time_out, log

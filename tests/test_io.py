@@ -81,7 +81,7 @@ def test_render_writes_requested_size_and_real_content(tmp_path, clip):
 
 
 def test_demo_writes_scene_picture_and_metrics(tmp_path):
-    assert main(["demo", "--out", str(tmp_path / "demo"), "--checkpoint", str(tmp_path / "none.pt")]) == 0
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--kinematic"]) == 0
     metrics = json.loads((tmp_path / "demo" / "metrics.json").read_text())
     assert metrics["mode"] == "kinematic-reference"
     assert (tmp_path / "demo" / "approach_handshake.usd").stat().st_size > 10_000

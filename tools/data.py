@@ -10,26 +10,31 @@ from typing import Annotated, Literal
 
 import tyro
 
-from reaction.io.files import atomic_write_text, remove_stale_temp_files
+from reaction.io.files import atomic_write_text, is_temp_file, remove_stale_temp_files
 from reaction.motion.clip import InteractionClip
 from reaction.motion.errors import MotionDataError
+from reaction.motion.loaders import FORMATS, LoadOptions
 from reaction.motion.retarget import RetargetConfig
 from tools import checks
 
-Format = Literal["bvh", "amass", "interhuman", "interhuman-raw", "chi3d", "chi3d-joints"]
+Format = Literal[tuple(FORMATS)]  # the registered formats (reaction.motion.loaders.registry)
 
 
 @dataclass
 class ConvertArgs:
     """Convert motion files into canonical clips, one output file per clip.
 
-    bvh: INPUTS are .bvh/.bvh.xz/.bvh.gz files; files whose names differ only in the subject
-    prefix (60_01 / 61_01) form one pair, the first subject being the actor. Use --single for
-    one person per file. interhuman: INPUTS are data set roots (split picks the ids).
-    amass / interhuman-raw / chi3d / chi3d-joints: INPUTS are files.
+    INPUTS are files or folders of them (data-set roots for interhuman). Formats:
+    amass: AMASS SMPL(-H/-X) parameter .npz files, one person each.
+    bvh: BVH files (.bvh, .bvh.xz, .bvh.gz); files differing only in the subject prefix (60_01 / 61_01) form a pair.
+    chi3d: Chi3D SMPL-X parameter .json files, two persons.
+    chi3d-joints: Chi3D 3D joint .json files, two persons (retargeted by IK).
+    interhuman: InterHuman data set roots (processed joint arrays, retargeted by IK; --split).
+    interhuman-raw: InterHuman raw SMPL .pkl files (read without running code).
     """
 
     inputs: Annotated[tuple[Path, ...], tyro.conf.Positional]
+    """motion files or folders of them (data-set roots for interhuman)"""
     format: Format = "bvh"
     out: Path = Path("clips")
     """output folder: one clip file per clip, and conversion_report.json (merged with an earlier one)"""
@@ -71,24 +76,16 @@ def run_convert(args: ConvertArgs) -> int:
 
     from tqdm import tqdm
 
-    from reaction.motion.loaders import amass, bvh_pairs, chi3d, interhuman
-
     retarget = replace(args.retarget, device=args.device)
     _check_device(args.device)
     remove_stale_temp_files(args.out)  # left by a killed earlier run
-    jobs: list[tuple[str, object]] = []
-    if args.format == "bvh":
-        files = [p for p in _expand(args.inputs) if p.name.endswith((".bvh", ".bvh.xz", ".bvh.gz"))]
-        groups = [[p] for p in files] if args.single else bvh_pairs.pair_bvh_files(files)
-        jobs = [(g[0].name.split(".")[0], lambda g=g: _bvh_job(g, args.skeleton, retarget, args.single)) for g in groups]
-    elif args.format == "interhuman":
-        for root in args.inputs:
-            for clip_id in interhuman.interhuman_ids(root, args.split):
-                jobs.append((clip_id, lambda root=root, clip_id=clip_id: _with_error_report(*interhuman.load_interhuman_processed(root, clip_id, retarget))))
+    motion_format = FORMATS[args.format]
+    options = LoadOptions(retarget=retarget, skeleton=args.skeleton, single=args.single, split=args.split)
+    if motion_format.endings:
+        inputs = [p for p in _expand(args.inputs) if p.name.endswith(motion_format.endings) and not is_temp_file(p)]
     else:
-        loader = {"amass": amass.load_amass, "interhuman-raw": interhuman.load_interhuman_raw, "chi3d": chi3d.load_chi3d_smplx, "chi3d-joints": lambda p: chi3d.load_chi3d_joints(p, retarget=retarget)}[args.format]
-        for path in (p for p in _expand(args.inputs) if p.suffix in (".npz", ".pkl", ".json")):
-            jobs.append((path.stem, lambda path=path: (loader(path), None)))
+        inputs = list(args.inputs)
+    jobs = [(job.name, job.load) for job in motion_format.jobs(inputs, options)]
     if not jobs:
         raise MotionDataError(", ".join(map(str, args.inputs)), f"no {args.format} inputs found")
     report = []
@@ -144,20 +141,6 @@ def _check_device(name: str) -> None:
         raise ValueError(f"--device {name!r}: not a device name (cpu, cuda, cuda:N)") from None
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"--device {name}: this machine has no CUDA device")
-
-
-def _bvh_job(group, skeleton, retarget, single: bool):
-    from reaction.motion.loaders import bvh_pairs
-
-    if len(group) == 1 and not single:
-        raise MotionDataError(group[0], "no partner file found (e.g. 60_01 pairs with 61_01); give --single to convert one-person clips")
-    clip, report = bvh_pairs.convert_bvh_group(group, family=skeleton, retarget=retarget)
-    return clip, report.summary()
-
-
-def _with_error_report(clip, joint_error_m):
-    error_mm = joint_error_m * 1000.0
-    return clip, {"mean_error_mm": float(error_mm.mean()), "max_error_mm": float(error_mm.max())}
 
 
 def _expand(inputs) -> list[Path]:

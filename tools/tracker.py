@@ -16,13 +16,14 @@ from pathlib import Path
 
 import torch
 
-from reaction.io.files import atomic_path, atomic_write_text
+from reaction.io.files import atomic_write_text
 from reaction.motion.clip import InteractionClip
 from reaction.motion.library import MotionLibrary
 from tasks.tracking.clips import load_clips
 from tasks.tracking.config import PpoConfig, TrackingTaskConfig, make_tracking_env_config, rsl_rl_train_config
 from tasks.tracking.evaluation import TrackedRollout, score_rollouts, summarize
 from tasks.tracking.policy import CHECKPOINT_FORMAT, export_tracker, read_checkpoint, torch_device, track_clips
+from tasks.tracking.runner import TrackerRunner
 from tools import checks
 from tools.curve import read_scalars, steady_steps_per_s
 
@@ -89,31 +90,8 @@ def _rank() -> tuple[int, int]:
 
 
 def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: str | None, ppo_history: list[dict] | tuple = ()):
-    from rsl_rl.runners import OnPolicyRunner
-
     from envs.paired_env import PairedMotionEnv
     from envs.rsl_rl_env import PairedTrackingVecEnv
-
-    class AtomicRunner(OnPolicyRunner):
-        """rsl-rl's runner, saving checkpoints atomically and with our configs in ``infos``."""
-
-        def _configure_multi_gpu(self) -> None:
-            world_size = int(os.getenv("WORLD_SIZE", "1"))
-            if world_size == 1 or str(self.device) != "cpu":
-                super()._configure_multi_gpu()
-                return
-            # rsl-rl initialises NCCL only; on the CPU (tests, debugging) the same collectives run on gloo.
-            self.gpu_world_size, self.is_distributed = world_size, True
-            self.gpu_global_rank, self.gpu_local_rank = _rank()
-            self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank, "local_rank": self.gpu_local_rank, "world_size": world_size}
-            torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank, world_size=world_size)
-
-        def save(self, path: str, infos: dict | None = None) -> None:
-            saved = self.alg.save()
-            saved["iter"] = self.current_learning_iteration
-            saved["infos"] = checkpoint_infos(args, ppo_history)
-            with atomic_path(path) as tmp:
-                torch.save(saved, tmp)
 
     if args.num_envs < 2 or args.num_envs % 2:
         raise ValueError(f"--num-envs counts humanoids and must be even (two per world), got {args.num_envs}")
@@ -125,7 +103,7 @@ def _make_runner(args: TrainTrackerArgs, clips: list[InteractionClip], log_dir: 
     library = MotionLibrary(clips, device=torch_device(device))
     env = PairedMotionEnv(make_tracking_env_config(task), library)
     vec_env = PairedTrackingVecEnv(env)
-    runner = AtomicRunner(vec_env, rsl_rl_train_config(args.ppo), log_dir=log_dir, device=str(torch_device(device)))
+    runner = TrackerRunner(vec_env, rsl_rl_train_config(args.ppo), checkpoint_infos(args, ppo_history), log_dir=log_dir, device=str(torch_device(device)))
     return runner, env
 
 

@@ -104,24 +104,48 @@ def policy_observation(env: PairedMotionEnv) -> torch.Tensor:
     return torch.cat([terms.self_observation(*state), goal], dim=-1)
 
 
+# Term functions: the environment calls each as function(env, **params) (mjlab's RewTerm style);
+# they only pick the simulated and reference tensors the pure terms in ``terms`` take.
+def body_position(env: PairedMotionEnv, k: float) -> torch.Tensor:
+    return terms.body_position_reward(env.body_pos_w, env.reference(0).body_pos_w, k)
+
+
+def body_rotation(env: PairedMotionEnv, k: float) -> torch.Tensor:
+    return terms.body_rotation_reward(env.body_quat_w, env.reference(0).body_quat_w, k)
+
+
+def linear_velocity(env: PairedMotionEnv, k: float) -> torch.Tensor:
+    return terms.velocity_reward(env.body_lin_vel_w, env.reference(0).body_lin_vel_w, k)
+
+
+def angular_velocity(env: PairedMotionEnv, k: float) -> torch.Tensor:
+    return terms.velocity_reward(env.body_ang_vel_w, env.reference(0).body_ang_vel_w, k)
+
+
+def power(env: PairedMotionEnv, skip_steps: int) -> torch.Tensor:
+    return terms.power_penalty(env.sim.joint_torque, env.sim.joint_velocities, env.episode_steps[:, None], skip_steps)
+
+
+def body_local_position(env: PairedMotionEnv, k: float) -> torch.Tensor:
+    ref = env.reference(0)
+    return terms.body_local_position_reward(env.body_pos_w, env.body_quat_w, ref.body_pos_w, ref.body_quat_w, k)
+
+
+def far_from_reference(env: PairedMotionEnv, threshold_m: float) -> torch.Tensor:
+    return terms.far_from_reference(env.body_pos_w, env.reference(0).body_pos_w, threshold_m)
+
+
 def make_tracking_env_config(task: TrackingTaskConfig = TrackingTaskConfig()) -> EnvConfig:
     r = task.rewards
-
-    def reference_now(env: PairedMotionEnv):
-        return env.reference(0)
-
     rewards = [
-        RewardTerm("body_position", lambda env: terms.body_position_reward(env.body_pos_w, reference_now(env).body_pos_w, r.position_k), r.position_weight),
-        RewardTerm("body_rotation", lambda env: terms.body_rotation_reward(env.body_quat_w, reference_now(env).body_quat_w, r.rotation_k), r.rotation_weight),
-        RewardTerm("linear_velocity", lambda env: terms.velocity_reward(env.body_lin_vel_w, reference_now(env).body_lin_vel_w, r.linear_velocity_k), r.linear_velocity_weight),
-        RewardTerm("angular_velocity", lambda env: terms.velocity_reward(env.body_ang_vel_w, reference_now(env).body_ang_vel_w, r.angular_velocity_k), r.angular_velocity_weight),
-        RewardTerm("power", lambda env: terms.power_penalty(env.sim.joint_torque, env.sim.joint_velocities, env.episode_steps[:, None], r.power_skip_steps), r.power_weight),
-        RewardTerm("body_local_position", lambda env: terms.body_local_position_reward(env.body_pos_w, env.body_quat_w, reference_now(env).body_pos_w, reference_now(env).body_quat_w, r.local_position_k), r.local_position_weight),
+        RewardTerm("body_position", body_position, r.position_weight, {"k": r.position_k}),
+        RewardTerm("body_rotation", body_rotation, r.rotation_weight, {"k": r.rotation_k}),
+        RewardTerm("linear_velocity", linear_velocity, r.linear_velocity_weight, {"k": r.linear_velocity_k}),
+        RewardTerm("angular_velocity", angular_velocity, r.angular_velocity_weight, {"k": r.angular_velocity_k}),
+        RewardTerm("power", power, r.power_weight, {"skip_steps": r.power_skip_steps}),
+        RewardTerm("body_local_position", body_local_position, r.local_position_weight, {"k": r.local_position_k}),
     ]
-    rewards = [term for term in rewards if term.weight != 0.0]
-    terminations = [
-        TerminationTerm("far_from_reference", lambda env: terms.far_from_reference(env.body_pos_w, reference_now(env).body_pos_w, task.termination_distance_m)),
-    ]
+    terminations = [TerminationTerm("far_from_reference", far_from_reference, {"threshold_m": task.termination_distance_m})]
     return EnvConfig(
         sim=SimConfig(
             num_worlds=task.num_worlds,

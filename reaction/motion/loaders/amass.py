@@ -9,6 +9,7 @@ import numpy as np
 
 from reaction.motion.clip import InteractionClip
 from reaction.motion.errors import MotionDataError
+from reaction.motion.loaders.registry import MotionFormat, per_file, register
 from reaction.motion.loaders.smpl import smpl_rotations_to_clip
 
 
@@ -44,3 +45,6 @@ def load_amass(path: str | os.PathLike) -> InteractionClip:
         name=path.stem,
         metadata={"source_format": "amass", "source_files": [str(path)], "roles": ["actor"], "subjects": [path.parent.name], "gender": gender},
     )
+
+
+register(MotionFormat("amass", "AMASS SMPL(-H/-X) parameter .npz files, one person each", (".npz",), per_file(lambda path, options: load_amass(path))))

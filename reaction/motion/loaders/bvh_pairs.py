@@ -15,6 +15,7 @@ from reaction.motion.bvh import BvhMotion, load_bvh
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 from reaction.motion.errors import MotionDataError
 from reaction.motion.grounding import grounded_clip
+from reaction.motion.loaders.registry import ConversionJob, LoadOptions, MotionFormat, register
 from reaction.motion.retarget import RetargetConfig, resample_linear, retarget_positions, scale_factor
 from reaction.motion.skeleton_maps import SkeletonMap, detect_skeleton
 
@@ -166,3 +167,18 @@ def _first_steady_frame(positions: np.ndarray, fps: float, window: int = 4) -> i
         if steady[start : start + window].all():
             return start
     return len(speed)
+
+
+def _bvh_jobs(paths: list[Path], options: LoadOptions) -> list[ConversionJob]:
+    groups = [[p] for p in paths] if options.single else pair_bvh_files(paths)
+
+    def load(group: list[Path]):
+        if len(group) == 1 and not options.single:
+            raise MotionDataError(group[0], "no partner file found (e.g. 60_01 pairs with 61_01); give --single to convert one-person clips")
+        clip, report = convert_bvh_group(group, family=options.skeleton, retarget=options.retarget)
+        return clip, report.summary()
+
+    return [ConversionJob(group[0].name.split(".")[0], lambda group=group: load(group)) for group in groups]
+
+
+register(MotionFormat("bvh", "BVH files (.bvh, .bvh.xz, .bvh.gz); files differing only in the subject prefix (60_01 / 61_01) form a pair", (".bvh", ".bvh.xz", ".bvh.gz"), _bvh_jobs))

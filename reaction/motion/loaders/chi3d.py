@@ -19,6 +19,7 @@ from reaction.humanoid import skeleton as sk
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 from reaction.motion.errors import MotionDataError
 from reaction.motion.grounding import grounded_clip
+from reaction.motion.loaders.registry import MotionFormat, per_file, register
 from reaction.motion.loaders.smpl import SMPL_JOINT_OF_BODY, smpl_rotations_to_clip
 from reaction.motion.retarget import RetargetConfig, resample_linear, retarget_positions
 
@@ -88,3 +89,10 @@ def load_chi3d_joints(path: str | os.PathLike, fps: float = CHI3D_FPS, retarget:
         result.root_pos_w, result.root_quat_w, result.joint_angles, f"{path.parent.parent.name}_{path.stem}", source=str(path),
         metadata={"source_format": "chi3d_joints", "source_files": [str(path)], "roles": ["actor", "reactor"], "source_fps": fps, "chi3d_person_order": ACTOR_FIRST},
     )
+
+
+register(MotionFormat("chi3d", "Chi3D SMPL-X parameter .json files, two persons", (".json",), per_file(lambda path, options: load_chi3d_smplx(path))))
+register(
+    MotionFormat("chi3d-joints", "Chi3D 3D joint .json files, two persons (retargeted by IK)", (".json",),
+                 per_file(lambda path, options: load_chi3d_joints(path, retarget=options.retarget)))
+)  # fmt: skip

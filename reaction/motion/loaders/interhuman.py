@@ -19,6 +19,7 @@ from reaction.io.safe_pickle import load_data_pickle
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
 from reaction.motion.errors import MotionDataError
 from reaction.motion.grounding import grounded_clip
+from reaction.motion.loaders.registry import ConversionJob, LoadOptions, MotionFormat, per_file, register
 from reaction.motion.loaders.smpl import SMPL_JOINT_OF_BODY, smpl_rotations_to_clip
 from reaction.motion.retarget import RetargetConfig, retarget_positions
 
@@ -122,3 +123,16 @@ def load_interhuman_raw(path: str | os.PathLike, fps: float = CANONICAL_FPS) -> 
         name=path.stem,
         metadata={"source_format": "interhuman_raw", "source_files": [str(path)], "roles": ["actor", "reactor"], "subjects": ["person1", "person2"]},
     )
+
+
+def _processed_jobs(roots: list[Path], options: LoadOptions) -> list[ConversionJob]:
+    def load(root: Path, clip_id: str):
+        clip, joint_error_m = load_interhuman_processed(root, clip_id, options.retarget)
+        error_mm = joint_error_m * 1000.0
+        return clip, {"mean_error_mm": float(error_mm.mean()), "max_error_mm": float(error_mm.max())}
+
+    return [ConversionJob(clip_id, lambda root=root, clip_id=clip_id: load(root, clip_id)) for root in roots for clip_id in interhuman_ids(root, options.split)]
+
+
+register(MotionFormat("interhuman", "InterHuman data set roots (processed joint arrays, retargeted by IK; --split)", (), _processed_jobs))
+register(MotionFormat("interhuman-raw", "InterHuman raw SMPL .pkl files (read without running code)", (".pkl",), per_file(lambda path, options: load_interhuman_raw(path))))
