@@ -29,6 +29,8 @@ def files(tmp_path_factory) -> dict[str, Path]:
     truncated.write_bytes(clip.read_bytes()[: clip.stat().st_size // 3])
     (root / "random.pt").write_bytes(os.urandom(4096))
     (root / "text.npz").write_text("not a clip\n")
+    (root / "empty.npz").write_bytes(b"")
+    (root / "empty.pt").write_bytes(b"")
     (root / "empty").mkdir()
     (root / "empty.bvh").write_text("")
     (root / "bvh").mkdir()
@@ -37,7 +39,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     runs.mkdir()
     (runs / "scalars.jsonl").write_text("")
     return {"clip": clip, "truncated": truncated, "random": root / "random.pt", "text": root / "text.npz", "empty_dir": root / "empty",
-            "empty_bvh": root / "empty.bvh", "lonely_bvh": bvh, "empty_run": runs, "missing": root / "missing.npz"}  # fmt: skip
+            "empty_bvh": root / "empty.bvh", "empty_npz": root / "empty.npz", "empty_pt": root / "empty.pt", "lonely_bvh": bvh, "empty_run": runs, "missing": root / "missing.npz"}  # fmt: skip
 
 
 # (command words, arguments with {placeholders}, a word the message must contain)
@@ -52,15 +54,26 @@ BAD_INPUTS = [
     ("data info", "{missing}", "does not exist"),
     ("data info", "{truncated}", "not a readable clip"),
     ("data info", "{text}", "not a readable clip"),
+    ("data info", "{empty_npz}", "not a readable clip"),
+    ("data info", "{empty_dir}", "not a readable clip"),
+    ("data convert", "{truncated} --format amass", "not a readable"),
+    ("data convert", "{empty_npz} --format amass", "not a readable"),
+    ("data convert", "{text} --format interhuman-raw", "no interhuman-raw inputs"),
     ("export usd", "{missing}", "no such file"),
     ("export usd", "{truncated}", "not a readable clip"),
     ("export usd", "{empty_dir}", "not a file"),
     ("render", "{clip} --width 0", "--width"),
     ("render", "{clip} --height -5", "--height"),
     ("render", "{text}", "not a readable clip"),
+    ("render", "{missing}", "no such file"),
+    ("render", "{empty_npz}", "not a readable clip"),
+    ("export usd", "{text}", "not a readable clip"),
     ("eval tracker", "--checkpoint {missing} --builtin", "no such file"),
     ("eval tracker", "--checkpoint {random} --builtin", "not a readable tracker checkpoint"),
     ("eval tracker", "--checkpoint {clip} --builtin", "not a readable tracker checkpoint"),
+    ("eval tracker", "--checkpoint {empty_pt} --builtin", "not a readable tracker checkpoint"),
+    ("eval tracker", "--checkpoint {empty_dir} --builtin", "not a file"),
+    ("eval tracker", "--motions {truncated}", "not a readable clip"),
     ("eval tracker", "--checkpoint {random} --builtin --device cuda", "no CUDA"),
     ("eval tracker", "--rollouts {clip} --motions {clip}", "not a tracked rollout"),
     ("train tracker", "--num-envs 0", "--num-envs"),
@@ -72,17 +85,25 @@ BAD_INPUTS = [
     ("train tracker", "--resume {missing}", "no such file"),
     ("train tracker", "--resume {random}", "not a readable tracker checkpoint"),
     ("train tracker", "--motions {truncated}", "not a readable clip"),
+    ("train tracker", "--motions {empty_dir}", "no clip files"),
+    ("train tracker", "--resume {empty_pt}", "not a readable tracker checkpoint"),
     ("bench sim", "--worlds 0", "--worlds"),
     ("bench sim", "--seconds 0", "--seconds"),
+    ("bench sim", "--worlds -3", "--worlds"),
     ("bench sim", "--device cuda", "no CUDA"),
-    ("bench motion", "--envs 0", "--envs"),
+    ("bench motion", "--num-envs 0", "--num-envs"),
     ("bench motion", "--device cuda", "no CUDA"),
     ("track", "--samples 0 --builtin", "--samples"),
+    ("track", "--samples -1 --builtin", "--samples"),
+    ("track", "--threads 0 --builtin", "--threads"),
+    ("track", "--motions {empty_dir}", "no clip files"),
     ("track", "", "nothing to track"),
     ("track", "--motions {missing}", "no such file"),
     ("track", "--motions {truncated}", "not a readable clip"),
     ("demo", "--checkpoint {missing}", "no such file"),
     ("demo", "--interaction juggling", "unknown interaction"),
+    ("demo", "--checkpoint {random}", "not a readable tracker checkpoint"),
+    ("demo", "--device cuda", "no CUDA"),
     ("plot training", "{missing}", "no such scalars file"),
     ("plot training", "{empty_run}", "no episode"),
 ]

@@ -185,7 +185,7 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     resumed.ppo.save_interval = 7  # how often to save is not part of the experiment
     resumed.ppo.learning_rate, resumed.ppo.schedule = 3e-4, "fixed"  # nor is the step size: recorded, applied
     assert run_train_tracker(resumed) == 0
-    saved = torch.load(tmp_path / "run2" / "model_final.pt", weights_only=False)
+    saved = torch.load(tmp_path / "run2" / "model_final.pt", weights_only=True)
     assert saved["infos"]["ppo"]["learning_rate"] == 3e-4 and saved["optimizer_state_dict"]["param_groups"][0]["lr"] == 3e-4
     assert saved["infos"]["ppo_history"] == [{"until_iteration": 2, "learning_rate": 1e-3, "schedule": "adaptive", "desired_kl": 0.01}]
     # ... also from the small export that gets committed (actor and critic, no optimizer state).

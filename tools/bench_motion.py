@@ -17,13 +17,14 @@ from tools import checks
 class BenchMotionArgs:
     """Time batched reference queries (clip ids, times) against the built-in interactions."""
 
-    envs: int = 8192
+    num_envs: int = 8192
+    """queries per batch (one per environment)"""
     device: str = "cpu"
     repeats: int = 50
     json: Path | None = None
 
     def check(self) -> None:
-        checks.at_least("--envs", self.envs, 1)
+        checks.at_least("--num-envs", self.num_envs, 1)
         checks.at_least("--repeats", self.repeats, 1)
         checks.usable_device("--device", self.device)
 
@@ -34,7 +35,7 @@ def run_bench_motion(args: BenchMotionArgs) -> dict:
 
     device = torch.device(args.device)
     library = MotionLibrary(builtin_clips() * 16, device=device)
-    clip_ids = library.sample_clips(args.envs)
+    clip_ids = library.sample_clips(args.num_envs)
     times = library.sample_times(clip_ids)
     library.query(clip_ids, times)  # warm-up
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
@@ -46,12 +47,12 @@ def run_bench_motion(args: BenchMotionArgs) -> dict:
     sync()
     elapsed = time.perf_counter() - start
     result = {
-        "envs": args.envs,
+        "num_envs": args.num_envs,
         "device": str(device),
         "device_name": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
         "clips": library.num_clips,
         "total_frames": library.total_frames,
-        "queries_per_s": args.envs * args.repeats / elapsed,
+        "queries_per_s": args.num_envs * args.repeats / elapsed,
         "batch_latency_ms": 1000.0 * elapsed / args.repeats,
     }
     text = json.dumps(result, indent=2)

@@ -18,6 +18,7 @@ from reaction.io.files import atomic_write_text
 from reaction.io.render import render_motion
 from reaction.io.usd import export_usd
 from reaction.motion.procedural import BUILTIN_INTERACTIONS
+from tools import checks
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets" / "tracker"
 
@@ -41,6 +42,7 @@ class DemoArgs:
             raise ValueError(f"unknown interaction {self.interaction!r}; choose from {', '.join(BUILTIN_INTERACTIONS)}")
         if self.checkpoint is not None and not self.checkpoint.is_file():
             raise FileNotFoundError(f"--checkpoint {self.checkpoint}: no such file")
+        checks.usable_device("--device", self.device)
 
     def resolved_checkpoint(self) -> Path | None:
         """The checkpoint the demo simulates with; None: kinematic playback."""

@@ -29,13 +29,15 @@ class TrackArgs:
     builtin: bool = False
     """also the built-in interactions"""
     method: Literal["sampling"] = "sampling"
+    """sampling: the search of tasks/tracking/sampling.py (the RL tracker runs through `eval tracker`)"""
     out: Path = Path("outputs/tracked")
+    """output folder: one rollout per clip and track_report.json"""
     samples: int = 256
     """rollouts per 0.1 s window"""
     seed: int = 0
     """different seeds give different attempts"""
     threads: int | None = None
-    """CPU threads for the rollouts (default: all cores)"""
+    """CPU threads for the rollouts; None: all cores"""
     sampling: SamplingTrackerConfig = field(default_factory=SamplingTrackerConfig)
 
     def check(self) -> None:

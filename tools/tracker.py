@@ -29,6 +29,8 @@ from tools.curve import read_scalars, steady_steps_per_s
 
 RUNTIME_ONLY_PPO_KEYS = ("save_interval",)
 STEP_SIZE_PPO_KEYS = ("learning_rate", "schedule", "desired_kl")
+_ASSETS = Path(__file__).resolve().parents[1] / "assets" / "tracker"
+PACKAGED_TRACKER = next((p for p in (_ASSETS / "tracker.pt", _ASSETS / "in_progress" / "tracker.pt") if p.is_file()), _ASSETS / "tracker.pt")
 """How large the PPO updates are, not what is learned: a resumed run may change them (to fine-tune at
 another rate); the checkpoint keeps the earlier values in ``infos["ppo_history"]``."""
 
@@ -69,7 +71,8 @@ class EvalTrackerArgs:
     """Track every clip from its first frame to its end (both partners together) and score it;
     or, with --rollouts, score rollouts another tracker wrote (e.g. `physreaction track`)."""
 
-    checkpoint: Path = Path("assets/tracker/tracker.pt")
+    checkpoint: Path = PACKAGED_TRACKER
+    """tracker checkpoint (default: the package's trained tracker, else its in-progress one)"""
     motions: tuple[Path, ...] = ()
     """the reference clips (files or folders)"""
     builtin: bool = False

@@ -35,8 +35,10 @@ Deviations from the project's tracker spec, and why:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import torch
+import tyro
 
 from envs.paired_env import EnvConfig, PairedMotionEnv, RewardTerm, TerminationTerm
 from reaction.sim import SimConfig, SolverConfig
@@ -45,7 +47,8 @@ from tasks.tracking import terms
 
 @dataclass(frozen=True)
 class TrackingRewardConfig:
-    """Weights and sharpness k of exp(-k * mean squared error) per term (spec: PHC values)."""
+    """Weights and sharpness k of exp(-k * mean squared error) per term (spec: PHC values); a
+    zero weight leaves the term out."""
 
     position_weight: float = 0.5
     position_k: float = 100.0
@@ -57,6 +60,7 @@ class TrackingRewardConfig:
     angular_velocity_k: float = 0.1
     power_weight: float = -0.0001
     power_skip_steps: int = 3
+    """no power penalty in an episode's first steps (the PD loop settles from the reset state)"""
     local_position_weight: float = 0.0
     """root-relative body positions (terms.body_local_position_reward); 0: not computed"""
     local_position_k: float = 100.0
@@ -64,18 +68,29 @@ class TrackingRewardConfig:
 
 @dataclass(frozen=True)
 class TrackingTaskConfig:
-    num_worlds: int = 2
-    device: str = "cpu"
+    """The tracking task. Worlds, device and seed come from the command's own --num-envs,
+    --device and --seed (they are not options of their own there)."""
+
+    num_worlds: Annotated[int, tyro.conf.Suppress] = 2
+    device: Annotated[str, tyro.conf.Suppress] = "cpu"
     rewards: TrackingRewardConfig = field(default_factory=TrackingRewardConfig)
     termination_distance_m: float = 0.5
+    """an episode ends once any body (feet excepted) is this far from its reference (m)"""
     max_episode_s: float = 10.0
+    """longest episode (s); a clip's end also ends it"""
     random_start: bool = True
-    max_start_overlap_m: float | None = 0.02  # RSI skips frames where the partners overlap more (EnvConfig)
+    """reference-state initialisation at a random clip time (else every episode starts at 0)"""
+    max_start_overlap_m: float | None = 0.02
+    """RSI skips frames where the partners' reference bodies overlap by more (m); None: anywhere"""
     hard_motion_sampling: bool = True
+    """start times drawn by recent failures per one-second bin (plus 10% uniform)"""
     residual_actions: bool = True
+    """PD target = next reference angles + action_scale * action (else action_scale = pi, absolute)"""
     action_scale: float = 0.5
-    seed: int = 0
-    cpu_solver: str = "warp"  # "mujoco": MuJoCo's C library for a single world on the CPU
+    """rad per action unit of the residual"""
+    seed: Annotated[int, tyro.conf.Suppress] = 0
+    cpu_solver: str = "warp"
+    """on the CPU: warp (MuJoCo-Warp kernels) or mujoco (MuJoCo's C library, one world)"""
     solver_iterations: int = 10
     """MuJoCo solver iteration cap. Under the tracker (64 salsa worlds, 30 steps, on the CPU),
     the solver converges (tolerance 1e-8) in 6 iterations on average; the slowest world of a

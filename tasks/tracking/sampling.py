@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import torch
+import tyro
 
 from reaction.humanoid import skeleton as sk
 from reaction.humanoid.geometry import collision_points_b, lowest_point_z
@@ -39,9 +41,9 @@ from reaction.sim.paired import HUMANOIDS_PER_WORLD, SimConfig
 
 @dataclass(frozen=True)
 class SamplingTrackerConfig:
-    samples: int = 400
-    """rollouts per window (all elites' children together)"""
-    elites: int = 20
+    samples: Annotated[int, tyro.conf.Suppress] = 256
+    """rollouts per window (all elites' children together); `physreaction track --samples`"""
+    elites: int = 16
     """end states kept per window"""
     window_steps: int = 3
     """control steps per window (0.1 s at 30 Hz): what a search commits at a time"""
@@ -62,7 +64,8 @@ class SamplingTrackerConfig:
     temperature: float = 0.0
     """> 0: the first elite is the cost-weighted mean of the best parent's children (MPPI),
     weights exp(-(cost - min) / (temperature * (median - min)))"""
-    seed: int = 0
+    seed: Annotated[int, tyro.conf.Suppress] = 0
+    """`physreaction track --seed`"""
     # Tracking cost per humanoid and control step; errors as in the RL tracker's reward terms.
     position_weight: float = 10.0
     """per m^2 of the mean squared body position error"""
