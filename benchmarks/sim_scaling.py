@@ -22,7 +22,7 @@ def main() -> None:
     args = parser.parse_args()
     summary = []
     for worlds in args.worlds:
-        result = measure_sim_throughput(SimThroughputConfig(worlds=worlds, seconds=args.seconds, device=args.device, json=args.out / f"sim_{worlds}.json"))
+        result = measure_sim_throughput(SimThroughputConfig(worlds=worlds, seconds=args.seconds, device=args.device, out=args.out / f"sim_{worlds}.json"))
         summary.append({k: result[k] for k in ("worlds", "device_name", "pair_steps_per_s", "raw_solver_steps_per_s", "overhead_fraction", "min_pelvis_height_m", "nan")})
     atomic_write_text(args.out / "sim_summary.json", json.dumps(summary, indent=2) + "\n")
 

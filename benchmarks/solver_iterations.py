@@ -39,21 +39,14 @@ class SolverIterationsArgs:
 
 
 def run(args: SolverIterationsArgs) -> dict:
-    from envs.paired_env import PairedMotionEnv
-    from envs.rsl_rl_env import PairedTrackingVecEnv
-    from reaction.motion.library import MotionLibrary
-    from tasks.tracking.config import TrackingTaskConfig, make_tracking_env_config
     from tasks.tracking.clips import load_clips
-    from tasks.tracking.policy import build_actor, read_checkpoint, torch_device
+    from tasks.tracking.policy import load_tracker, torch_device
 
     device = torch_device(args.device)
-    saved = read_checkpoint(args.checkpoint)
-    # Fixed clip weights: hard-motion sampling would shift them towards the clips that failed under
-    # the caps timed earlier, so that later caps would face harder starts.
-    task = TrackingTaskConfig.from_dict(saved["infos"]["task"], num_worlds=args.num_envs // 2, device=args.device, hard_motion_sampling=False)
-    env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(load_clips(args.motions, args.builtin), device=device))
-    vec_env = PairedTrackingVecEnv(env)
-    actor = build_actor(saved, vec_env.get_observations(), device, args.checkpoint)
+    # Fixed start-time weights: hard-motion sampling would shift them towards where the caps timed
+    # earlier failed, so that later caps would face harder starts.
+    loaded = load_tracker(args.checkpoint, load_clips(args.motions, args.builtin), args.num_envs // 2, args.device, hard_motion_sampling=False)
+    task, env, vec_env, actor = loaded.task, loaded.env, loaded.vec_env, loaded.actor
     solver_niter = wp.to_torch(env.sim.solver.mjw_data.solver_niter)  # (W,) iterations of the last substep
 
     def rollout(steps: int, record: bool):

@@ -39,23 +39,16 @@ class TrackerFailuresArgs:
 
 
 def run(args: TrackerFailuresArgs) -> dict:
-    from envs.paired_env import PairedMotionEnv
-    from envs.rsl_rl_env import PairedTrackingVecEnv
     from reaction.humanoid import skeleton as sk
-    from reaction.motion.library import MotionLibrary
-    from tasks.tracking.config import TrackingTaskConfig, make_tracking_env_config
     from tasks.tracking.clips import load_clips
-    from tasks.tracking.policy import build_actor, read_checkpoint, torch_device
+    from tasks.tracking.policy import load_tracker, torch_device
 
     if args.num_envs < 2 or args.num_envs % 2:
         raise ValueError(f"--num-envs counts humanoids and must be even (two per world), got {args.num_envs}")
     device = torch_device(args.device)
     clips = load_clips(args.motions, args.builtin)
-    saved = read_checkpoint(args.checkpoint)
-    task = TrackingTaskConfig.from_dict(saved["infos"]["task"], num_worlds=args.num_envs // 2, device=args.device, hard_motion_sampling=False)
-    env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(clips, device=device))
-    vec_env = PairedTrackingVecEnv(env)
-    actor = build_actor(saved, vec_env.get_observations(), device, args.checkpoint)
+    loaded = load_tracker(args.checkpoint, clips, args.num_envs // 2, args.device, hard_motion_sampling=False)
+    saved, task, env, vec_env, actor = loaded.saved, loaded.task, loaded.env, loaded.vec_env, loaded.actor
     worlds, clip_count = env.num_worlds, len(clips)
 
     def rollout(policy: bool) -> dict:

@@ -107,8 +107,8 @@ BAD_INPUTS = [
     ("plot training", "{missing}", "no such scalars file"),
     ("plot training", "{empty_run}", "no episode"),
 ]
-OUTPUT_OPTION = {"data convert": "--out", "data info": None, "export usd": "--out", "render": "--out", "eval tracker": "--json",
-                 "train tracker": "--log-dir", "bench sim": "--json", "bench motion": "--json", "track": "--out", "demo": "--out",
+OUTPUT_OPTION = {"data convert": "--out", "data info": None, "export usd": "--out", "render": "--out", "eval tracker": "--out",
+                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out",
                  "plot training": "--out"}  # fmt: skip
 
 
@@ -118,7 +118,7 @@ def test_bad_input_gives_one_line_and_writes_nothing(command, arguments, expecte
     argv = command.split() + arguments.format(**{k: str(v) for k, v in files.items()}).split()
     option = OUTPUT_OPTION[command]
     if option is not None:
-        argv += [option, str(out / "result.json") if option == "--json" else str(out)]
+        argv += [option, str(out / "result.json") if command in ("eval tracker", "bench sim", "bench motion") else str(out)]
     code = main(argv)
     captured = capsys.readouterr()
     progress = ("%|", "Warp", "Module ", "   ")  # progress bars and Warp's start-up lines are not messages
@@ -148,6 +148,6 @@ def test_a_killed_conversion_leaves_nothing_that_breaks_the_next_commands(tmp_pa
     converting.wait(timeout=30)
     assert (out / "60_01.npz").is_file()
     checkpoint = ROOT / "assets" / "tracker" / "in_progress" / "tracker.pt"
-    assert main(["eval", "tracker", "--checkpoint", str(checkpoint), "--motions", str(out), "--json", str(tmp_path / "eval.json")]) == 0
+    assert main(["eval", "tracker", "--checkpoint", str(checkpoint), "--motions", str(out), "--out", str(tmp_path / "eval.json")]) == 0
     assert main(["data", "convert", str(sources), "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["60_01.npz", "60_02.npz", "conversion_report.json"]

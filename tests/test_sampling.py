@@ -100,3 +100,34 @@ def test_a_seed_reproduces_the_search(tracker):
         assert not np.array_equal(other.track(clip).pd_targets, first.pd_targets)
     finally:
         other.close()
+
+
+def test_track_command_writes_rollouts_that_eval_scores(tmp_path):
+    """`physreaction track` -> rollout files with their PD targets -> `eval tracker --rollouts`."""
+    import json
+
+    from reaction.motion.clip import InteractionClip
+    from tools.cli import main
+
+    clip = _first_frames(builtin_clips(["wave_and_wave_back"])[0], 12)
+    clip.save(tmp_path / "clips" / f"{clip.name}.npz")
+    out = tmp_path / "tracked"
+    assert main(["track", "--motions", str(tmp_path / "clips"), "--samples", "8", "--sampling.elites", "2", "--threads", "1", "--out", str(out)]) == 0
+    rollout = out / "wave_and_wave_back_tracked.npz"
+    extras = InteractionClip.load_extra_arrays(rollout)
+    assert extras["pd_targets"].shape == (2, 11, NUM_DOFS) and InteractionClip.load(rollout).num_frames == 12
+    report = json.loads((out / "track_report.json").read_text())
+    assert report["clips"]["wave_and_wave_back@seed0"]["success"]
+    assert main(["eval", "tracker", "--rollouts", str(out), "--motions", str(tmp_path / "clips"), "--out", str(tmp_path / "eval.json")]) == 0
+    assert json.loads((tmp_path / "eval.json").read_text())["success_rate"] == 1.0
+
+
+def test_bench_commands_write_their_json(tmp_path):
+    import json
+
+    from tools.cli import main
+
+    assert main(["bench", "sim", "--worlds", "1", "--seconds", "0.1", "--cpu-solver", "mujoco", "--out", str(tmp_path / "sim.json")]) == 0
+    assert json.loads((tmp_path / "sim.json").read_text())["pair_steps_per_s"] > 0
+    assert main(["bench", "motion", "--num-envs", "64", "--repeats", "2", "--out", str(tmp_path / "motion.json")]) == 0
+    assert json.loads((tmp_path / "motion.json").read_text())["queries_per_s"] > 0

@@ -164,7 +164,7 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     from tasks.tracking.policy import load_policy
     from tools.tracker import EvalTrackerArgs, TrainTrackerArgs, run_eval_tracker, run_train_tracker
 
-    args = TrainTrackerArgs(num_envs=4, max_iterations=2, log_dir=tmp_path / "run")
+    args = TrainTrackerArgs(num_envs=4, max_iterations=2, out=tmp_path / "run")
     args.ppo.num_steps_per_env = 4
     args.ppo.hidden_dims = (32, 32)
     assert run_train_tracker(args) == 0
@@ -179,7 +179,7 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     assert torch.equal(small(obs), small(obs))  # deterministic actions
 
     # Resuming continues the iteration count; a different config is refused.
-    resumed = TrainTrackerArgs(num_envs=4, max_iterations=1, log_dir=tmp_path / "run2", resume=tmp_path / "run" / "model_final.pt")
+    resumed = TrainTrackerArgs(num_envs=4, max_iterations=1, out=tmp_path / "run2", resume=tmp_path / "run" / "model_final.pt")
     resumed.ppo.num_steps_per_env = 4
     resumed.ppo.hidden_dims = (32, 32)
     resumed.ppo.save_interval = 7  # how often to save is not part of the experiment
@@ -189,11 +189,11 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     assert saved["infos"]["ppo"]["learning_rate"] == 3e-4 and saved["optimizer_state_dict"]["param_groups"][0]["lr"] == 3e-4
     assert saved["infos"]["ppo_history"] == [{"until_iteration": 2, "learning_rate": 1e-3, "schedule": "adaptive", "desired_kl": 0.01}]
     # ... also from the small export that gets committed (actor and critic, no optimizer state).
-    from_export = dataclasses.replace(resumed, log_dir=tmp_path / "run4", resume=tmp_path / "run" / "tracker.pt")
+    from_export = dataclasses.replace(resumed, out=tmp_path / "run4", resume=tmp_path / "run" / "tracker.pt")
     assert run_train_tracker(from_export) == 0
     summary = json.loads((tmp_path / "run4" / "train_summary.json").read_text())
     assert summary["iterations_total"] == 3 and summary["env_steps_per_s_steady"] is None  # no iteration past the warm-up
-    other = TrainTrackerArgs(num_envs=4, max_iterations=1, log_dir=tmp_path / "run3", resume=tmp_path / "run" / "model_final.pt")
+    other = TrainTrackerArgs(num_envs=4, max_iterations=1, out=tmp_path / "run3", resume=tmp_path / "run" / "model_final.pt")
     with pytest.raises(ValueError, match="another ppo config"):
         run_train_tracker(other)
     result = run_eval_tracker(EvalTrackerArgs(checkpoint=tmp_path / "run" / "tracker.pt", builtin=True))
@@ -270,7 +270,7 @@ def test_two_rank_training_on_the_cpu_saves_one_checkpoint_that_evaluates(tmp_pa
     from tools.tracker import EvalTrackerArgs, run_eval_tracker
 
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", "-m", "tools.cli",
-               "train", "tracker", "--num-envs", "4", "--max-iterations", "2", "--device", "cpu", "--log-dir", str(tmp_path / "run"),
+               "train", "tracker", "--num-envs", "4", "--max-iterations", "2", "--device", "cpu", "--out", str(tmp_path / "run"),
                "--ppo.num-steps-per-env", "4", "--ppo.hidden-dims", "32", "32"]  # fmt: skip
     finished = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert finished.returncode == 0, finished.stderr[-3000:]

@@ -21,7 +21,8 @@ class BenchMotionArgs:
     """queries per batch (one per environment)"""
     device: str = "cpu"
     repeats: int = 50
-    json: Path | None = None
+    out: Path | None = None
+    """where to write the result JSON (printed either way)"""
 
     def check(self) -> None:
         checks.at_least("--num-envs", self.num_envs, 1)
@@ -57,6 +58,6 @@ def run_bench_motion(args: BenchMotionArgs) -> dict:
     }
     text = json.dumps(result, indent=2)
     print(text)
-    if args.json:
-        atomic_write_text(args.json, text + "\n")
+    if args.out:
+        atomic_write_text(args.out, text + "\n")
     return result

@@ -137,7 +137,8 @@ def plot_curves(runs: dict[str, dict[str, list[tuple[int, float]]]], out: Path, 
         if scale == "log" and values and min(values) > 0:
             axis.set_yscale("log")
         axis.grid(alpha=0.3)
-    axes[-1].legend(fontsize=6)
+    if axes[-1].get_legend_handles_labels()[0]:
+        axes[-1].legend(fontsize=6)
     if len(runs) > 1:
         axes[0].legend(fontsize=8)
     figure.suptitle(title)

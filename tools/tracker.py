@@ -51,7 +51,8 @@ class TrainTrackerArgs:
     resume: Path | None = None
     """checkpoint to continue from: its task and PPO config must match, except the PPO step size
     (learning rate, schedule, KL target), which a resumed run may change"""
-    log_dir: Path = Path("runs/tracker")
+    out: Path = Path("runs/tracker")
+    """log folder: scalars.jsonl, TensorBoard events, checkpoints (model_final.pt, tracker.pt), train_summary.json"""
     seed: int = 0
     task: TrackingTaskConfig = field(default_factory=TrackingTaskConfig)
     ppo: PpoConfig = field(default_factory=PpoConfig)
@@ -80,7 +81,8 @@ class EvalTrackerArgs:
     rollouts: tuple[Path, ...] = ()
     """tracked rollout files or folders: scored against the references they name, no tracking run"""
     device: str = "cpu"
-    json: Path | None = None
+    out: Path | None = None
+    """where to write the result JSON (printed either way)"""
 
     def check(self) -> None:
         checks.usable_device("--device", self.device)
@@ -149,7 +151,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
     rank, _ = _rank()
     torch.manual_seed(args.seed + rank)  # ranks explore differently; rsl-rl syncs the weights
     clips = load_clips(args.motions, args.builtin)
-    log_dir = str(args.log_dir) if rank == 0 else None
+    log_dir = str(args.out) if rank == 0 else None
     resumed = read_checkpoint(args.resume) if args.resume is not None else None
     ppo_history, step_size_changed = [], False
     if resumed is not None:
@@ -189,8 +191,8 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
                 break
     elapsed = time.perf_counter() - start
     if rank == 0:
-        runner.save(str(Path(args.log_dir) / "model_final.pt"))
-        export_tracker(Path(args.log_dir) / "model_final.pt", Path(args.log_dir) / "tracker.pt")
+        runner.save(str(args.out / "model_final.pt"))
+        export_tracker(args.out / "model_final.pt", args.out / "tracker.pt")
         steps = done * args.ppo.num_steps_per_env * args.num_envs * int(os.getenv("WORLD_SIZE", "1"))
         summary = {
             "iterations_this_run": done,
@@ -198,7 +200,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
             "env_steps": steps,
             "env_steps_per_s": steps / elapsed,
             # without the first iterations' kernel compilation and graph capture: the benchmark number
-            "env_steps_per_s_steady": steady_steps_per_s(read_scalars(Path(args.log_dir)), since_iteration=first_iteration),
+            "env_steps_per_s_steady": steady_steps_per_s(read_scalars(args.out), since_iteration=first_iteration),
             "wall_s": elapsed,
             "num_envs_per_rank": args.num_envs,
             "world_size": int(os.getenv("WORLD_SIZE", "1")),
@@ -208,7 +210,7 @@ def run_train_tracker(args: TrainTrackerArgs) -> int:
             "nan_resets": int(env.nan_resets),
             "exploded_resets": int(env.exploded_resets),
         }
-        atomic_write_text(Path(args.log_dir) / "train_summary.json", json.dumps(summary, indent=2) + "\n")
+        atomic_write_text(args.out / "train_summary.json", json.dumps(summary, indent=2) + "\n")
         print(json.dumps(summary, indent=2))
     if torch.distributed.is_initialized():
         torch.distributed.barrier()  # the others wait until rank 0 has written the checkpoint
@@ -236,8 +238,8 @@ def run_eval_tracker(args: EvalTrackerArgs) -> dict:
         result = {"checkpoint": str(args.checkpoint), "device": args.device, **summarize(rollout)}
     text = json.dumps(result, indent=2)
     print(text)
-    if args.json:
-        atomic_write_text(args.json, text + "\n")
+    if args.out:
+        atomic_write_text(args.out, text + "\n")
     return result
 
 

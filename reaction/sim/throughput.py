@@ -23,8 +23,8 @@ class SimThroughputConfig:
     """simulated seconds per timed run"""
     device: str = "cpu"
     """Warp device: cpu, cuda, cuda:N"""
-    json: Path | None = None
-    """where to write the result (printed either way)"""
+    out: Path | None = None
+    """where to write the result JSON (printed either way)"""
     physics_hz: float = 120.0
     control_hz: float = 30.0
     cuda_graph: bool = True
@@ -110,8 +110,8 @@ def measure_sim_throughput(args: SimThroughputConfig) -> dict:
         "cross_world_contacts": int(sim.cross_world_contacts[0]),
         "nan": bool(any_nan),
     }
-    if args.json is not None:
-        atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
+    if args.out is not None:
+        atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
     return result
 
 

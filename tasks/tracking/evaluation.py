@@ -38,7 +38,8 @@ def score_rollouts(references: list[InteractionClip], rollouts: list[Interaction
     return TrackedRollout(references, rollouts, metrics, steps_per_s)
 
 
-def _trim(clip: InteractionClip, frames: int) -> InteractionClip:
+def trim_clip(clip: InteractionClip, frames: int) -> InteractionClip:
+    """The first ``frames`` frames of a clip."""
     keys = ("root_pos_w", "root_quat_w", "joint_angles", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities", "foot_contact")
     return InteractionClip(**{k: getattr(clip, k)[:, :frames] for k in keys}, fps=clip.fps, name=clip.name, metadata=clip.metadata)
 

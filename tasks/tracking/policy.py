@@ -5,15 +5,18 @@ benchmarks alike)."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
+from envs.paired_env import PairedMotionEnv
+from envs.rsl_rl_env import PairedTrackingVecEnv
 from reaction.io.files import atomic_path
 from reaction.motion.clip import InteractionClip
 from reaction.motion.library import MotionLibrary
 from tasks.tracking.config import PpoConfig, TrackingTaskConfig, make_tracking_env_config, rsl_rl_train_config
-from tasks.tracking.evaluation import TrackedRollout, _trim
+from tasks.tracking.evaluation import TrackedRollout, trim_clip
 
 CHECKPOINT_FORMAT = "physreaction-tracker-1"
 
@@ -77,23 +80,39 @@ def load_policy(checkpoint: Path, example_obs, device: torch.device):
     return build_actor(saved, example_obs, device, checkpoint), saved["infos"]
 
 
+@dataclass
+class LoadedTracker:
+    """A checkpoint's policy in the environment it was trained for (see load_tracker)."""
+
+    saved: dict  # the checkpoint as read_checkpoint returns it
+    task: TrackingTaskConfig
+    env: PairedMotionEnv
+    vec_env: PairedTrackingVecEnv
+    actor: torch.nn.Module  # deterministic actions from the flattened observations
+
+
+def load_tracker(checkpoint: Path, clips: list[InteractionClip], num_worlds: int, device_name: str = "cpu", **task_overrides) -> LoadedTracker:
+    """The one recipe checkpoint -> task -> environment -> actor: the task as trained, with
+    ``num_worlds``, the device and any ``task_overrides`` (e.g. random_start=False)."""
+    device = torch_device(device_name)
+    saved = read_checkpoint(checkpoint)
+    task = TrackingTaskConfig.from_dict(saved["infos"]["task"], num_worlds=num_worlds, device=device_name, **task_overrides)
+    env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(clips, device=device))
+    vec_env = PairedTrackingVecEnv(env)
+    actor = build_actor(saved, vec_env.get_observations(), device, checkpoint)
+    return LoadedTracker(saved, task, env, vec_env, actor)
+
+
 def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str = "cpu") -> TrackedRollout:
     """Run the tracker on every clip at once, one world per clip; no early termination."""
-    from envs.paired_env import PairedMotionEnv
-    from envs.rsl_rl_env import PairedTrackingVecEnv
     from reaction.metrics.tracking import tracking_metrics
     from reaction.sim.recorder import RolloutRecorder
 
     device = torch_device(device_name)
-    saved = read_checkpoint(checkpoint)
     # One pair on the CPU runs on MuJoCo's C library, an order of magnitude faster than Warp's CPU kernels.
     cpu_solver = "mujoco" if device.type == "cpu" and len(clips) == 1 else "warp"
-    task = TrackingTaskConfig.from_dict(
-        saved["infos"]["task"], num_worlds=len(clips), device=device_name, random_start=False, hard_motion_sampling=False, cpu_solver=cpu_solver
-    )
-    env = PairedMotionEnv(make_tracking_env_config(task), MotionLibrary(clips, device=device))
-    vec_env = PairedTrackingVecEnv(env)
-    actor = build_actor(saved, vec_env.get_observations(), device, checkpoint)
+    loaded = load_tracker(checkpoint, clips, len(clips), device_name, random_start=False, hard_motion_sampling=False, cpu_solver=cpu_solver)
+    env, vec_env, actor = loaded.env, loaded.vec_env, loaded.actor
 
     frames = torch.as_tensor([c.num_frames for c in clips], device=device)
     steps = int(frames.max()) - 1
@@ -119,5 +138,5 @@ def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str
     for clip, rollout in zip(clips, recorded):
         rollout.name = f"{clip.name}_tracked"
         rollout.metadata.update({"reference": clip.name, "checkpoint": str(checkpoint)})
-    trimmed = [_trim(r, c.num_frames) for r, c in zip(recorded, clips)]
+    trimmed = [trim_clip(r, c.num_frames) for r, c in zip(recorded, clips)]
     return TrackedRollout(clips, trimmed, metrics, steps * 2 * len(clips) / elapsed)
