@@ -77,7 +77,6 @@ def run_convert(args: ConvertArgs) -> int:
     from tqdm import tqdm
 
     retarget = replace(args.retarget, device=args.device)
-    _check_device(args.device)
     remove_stale_temp_files(args.out)  # left by a killed earlier run
     motion_format = FORMATS[args.format]
     options = LoadOptions(retarget=retarget, skeleton=args.skeleton, single=args.single, split=args.split)
@@ -129,18 +128,6 @@ def _merge_report(path: Path, format: str, entries: list[dict]) -> None:
         summary["mean_error_mm"] = sum(errors) / len(errors)
         summary["worst_error_mm"] = max(entry["max_error_mm"] for entry in converted if "max_error_mm" in entry)
     atomic_write_text(path, json.dumps(summary, indent=2) + "\n")
-
-
-def _check_device(name: str) -> None:
-    """Refuse an unusable torch device before any work starts."""
-    import torch
-
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ValueError(f"--device {name!r}: not a device name (cpu, cuda, cuda:N)") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device {name}: this machine has no CUDA device")
 
 
 def _expand(inputs) -> list[Path]:
