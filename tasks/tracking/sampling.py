@@ -51,19 +51,10 @@ class SamplingTrackerConfig:
     """windows each sample looks ahead (its cost covers all of them; only the first is committed)"""
     noise_rad: float = 0.03
     """std of the random offsets at the plan's knots (rad, every hinge). Small on purpose: in 138
-    dimensions a 0.1 rad draw almost never beats the unperturbed plan (a 1 s wave: no improvement
-    in 48 samples at 0.1, cost 0.98 against 1.53 at 0.03)"""
-    feedback_gain: float = 0.0
-    """share of each hinge's error at the start of a window added to the elite's whole plan"""
-    wide_noise_scale: float = 1.0
-    """every fourth sample's noise is this many times ``noise_rad``"""
-    arm_noise_scale: float = 1.0
-    """noise of the arm and head hinges relative to ``noise_rad`` (balance lives in legs and trunk)"""
+    dimensions a 0.1 rad draw seldom beats the unperturbed plan (1 s of a wave, 48 samples: at 0.1
+    none beat plain PD's cost of 1.53; at 0.03 the search reached 0.98)"""
     carry: float = 0.7
     """share of the last knot of the parent's plan that its shifted plan ends with"""
-    temperature: float = 0.0
-    """> 0: the first elite is the cost-weighted mean of the best parent's children (MPPI),
-    weights exp(-(cost - min) / (temperature * (median - min)))"""
     seed: Annotated[int, tyro.conf.Suppress] = 0
     """`physreaction track --seed`"""
     # Tracking cost per humanoid and control step; errors as in the RL tracker's reward terms.
@@ -81,8 +72,10 @@ class SamplingTrackerConfig:
     """per rad^2 of the mean squared offset of the PD targets from the reference"""
 
     def validate(self) -> None:
-        if self.samples < 1 or self.elites < 1 or self.window_steps < 1:
-            raise ValueError(f"samples, elites and window steps must be at least 1, got {self.samples}, {self.elites}, {self.window_steps}")
+        if min(self.samples, self.elites, self.window_steps, self.horizon_windows) < 1:
+            raise ValueError(
+                f"samples, elites, window steps and horizon windows must be at least 1, got {self.samples}, {self.elites}, {self.window_steps}, {self.horizon_windows}"
+            )
         if self.elites > self.samples:
             raise ValueError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
         if self.noise_rad < 0 or not 0.0 <= self.carry <= 1.0:
@@ -114,9 +107,6 @@ class SamplingTracker:
         geometry = [collision_points_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         self._points_b = torch.stack([p for p, _ in geometry])
         self._radius_b = torch.stack([r for _, r in geometry])
-        upper_body = ("Neck", "Head", "Thorax", "Shoulder", "Elbow", "Wrist", "Hand")
-        scale = np.array([config.arm_noise_scale if any(part in name for part in upper_body) else 1.0 for name in sk.DOF_NAMES])
-        self._noise_rad = config.noise_rad * scale  # (D,)
 
     def close(self) -> None:
         self.engine.close()
@@ -195,12 +185,6 @@ class SamplingTracker:
             horizon = min(cfg.window_steps * cfg.horizon_windows, last - frame)
             target_frames = np.arange(frame + 1, frame + 1 + horizon)
             parents = np.arange(cfg.samples) % len(elites)
-            if cfg.feedback_gain > 0:
-                # Integral action on the hinge errors: PD alone sags under gravity and lags fast
-                # motion (a salsa step clears the floor by 2-3 cm, less than the sag), and a random
-                # search in 138 dimensions finds that correction only slowly.
-                error = reference_angles[frame] - self.engine.coordinates(elites.physics).joint_angles  # (E, H, D)
-                elite_plans = elite_plans + cfg.feedback_gain * np.clip(error, -0.5, 0.5)[:, None]
             plans = self._sample_plans(rng, elite_plans[parents], unperturbed=np.arange(cfg.samples) < len(elites))
             offsets = self._plan_offsets(plans, horizon)  # (B, horizon, H, D)
             targets = reference_angles[target_frames][None] + offsets
@@ -209,18 +193,6 @@ class SamplingTracker:
             cost = self.step_cost(states, offsets, clip, target_frames).sum(-1)  # (B,)
             keep = np.argsort(cost, kind="stable")[: cfg.elites]
             parent_keep, plan_keep = parents[keep], plans[keep]
-            if cfg.temperature > 0:
-                # Path-integral update (MPPI): the children of the best parent, averaged with
-                # weights exp(-cost / lambda), lead in front of the plain elites. An average moves
-                # every hinge a little along the cost's slope, where the best of a few hundred
-                # random draws in 138 dimensions mostly moves the hinges that do not matter.
-                best_parent = parents[keep[0]]
-                family = parents == best_parent
-                spread = max(float(np.median(cost[family]) - cost[family].min()), 1e-9)
-                weight = np.exp(-(cost[family] - cost[family].min()) / (cfg.temperature * spread))
-                mean_plan = np.tensordot(weight / weight.sum(), plans[family], axes=1)
-                parent_keep = np.concatenate([[best_parent], parent_keep[:-1]])
-                plan_keep = np.concatenate([mean_plan[None], plan_keep[:-1]])
             window_targets = reference_angles[target_frames[:steps]][None] + self._plan_offsets(plan_keep, steps)
             # The kept plans' first window is committed, stepped once more for the warm starts.
             elites, _, _ = self.engine.advance(elites.take(parent_keep), window_targets)
@@ -257,9 +229,7 @@ class SamplingTracker:
         noise on every knot after the first; rows where ``unperturbed`` keep the shifted plan."""
         cfg = self.config
         shifted = np.concatenate([parent_plans[:, 1:], cfg.carry * parent_plans[:, -1:]], axis=1)
-        noise = rng.normal(0.0, 1.0, size=shifted.shape) * self._noise_rad
-        # Two scales: most samples refine the plan, every fourth looks further afield.
-        noise[3::4] *= cfg.wide_noise_scale
+        noise = rng.normal(0.0, cfg.noise_rad, size=shifted.shape)
         noise[:, 0] = 0.0  # the first knot is where the parent's committed window ended
         noise[unperturbed] = 0.0
         return shifted + noise
