@@ -15,18 +15,16 @@ from typing import Annotated
 
 import tyro
 
+from envs.rsl_rl_env import THROUGHPUT_TAG, WARMUP_ITERATIONS, read_scalars, steady_steps_per_s
 from reaction.io.files import atomic_path, atomic_write_text
 
 REWARD_TAG = "Train/mean_reward"
 EPISODE_LENGTH_TAG = "Train/mean_episode_length"
-THROUGHPUT_TAG = "Perf/total_fps"
 TERMINATION_TAG = "Termination/far_from_reference"
 LEARNING_RATE_TAG = "Loss/learning_rate"
 VALUE_LOSS_TAG = "Loss/value"
 ACTION_STD_TAG = "Policy/mean_std"
 REWARD_TERM_PREFIX = "Reward/"
-WARMUP_ITERATIONS = 3
-"""iterations left out of the steady-state throughput: the first ones compile kernels and capture graphs"""
 
 
 @dataclass
@@ -39,35 +37,6 @@ class PlotTrainingArgs:
     out: Path = Path("training_curve.png")
     json: Path | None = None
     """also write the summary here (several runs: an object keyed by run name)"""
-
-
-def read_scalars(path: Path) -> dict[str, list[tuple[int, float]]]:
-    """tag -> [(iteration, value)] in file order; a resumed run's later lines win for a repeated step."""
-    path = path / "scalars.jsonl" if path.is_dir() else path
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such scalars file (a training run writes scalars.jsonl in its log directory)")
-    series: dict[str, dict[int, float]] = {}
-    lines = path.read_text().splitlines()
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-            tag, step, value = record["tag"], int(record["step"]), float(record["value"])
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
-            if number == len(lines):
-                continue  # a job killed mid-write leaves one partial last line
-            raise ValueError(f"{path}:{number}: not a scalar record ({error})") from None
-        series.setdefault(tag, {})[step] = value
-    return {tag: sorted(points.items()) for tag, points in series.items()}
-
-
-def steady_steps_per_s(series: dict[str, list[tuple[int, float]]], since_iteration: int = 0) -> float | None:
-    """Median env steps/s (all ranks) over the iterations after the warm-up of the run that began
-    at ``since_iteration`` (a resumed run may append to an earlier run's log); None if there are none."""
-    points = [(step, value) for step, value in series.get(THROUGHPUT_TAG, []) if step >= since_iteration]
-    fps = sorted(value for step, value in points if step >= points[0][0] + WARMUP_ITERATIONS) if points else []
-    return fps[len(fps) // 2] if fps else None
 
 
 def summarize_curve(series: dict[str, list[tuple[int, float]]]) -> dict:
