@@ -29,6 +29,7 @@ COMMANDS: tuple[Command, ...] = (
     Command(("data", "builtin"), "tools.data", "BuiltinArgs", "run_builtin", "write the built-in procedural interactions as clips"),
     Command(("train", "tracker"), "tools.tracker", "TrainTrackerArgs", "run_train_tracker", "train the motion tracker with rsl-rl PPO (torchrun for several GPUs)"),
     Command(("track",), "tools.track", "TrackArgs", "run_track", "track clips without training (sampling-based) and write the rollouts and PD targets"),
+    Command(("demos", "info"), "tools.demos", "DemosInfoArgs", "run_demos_info", "items, hours and kept attempts per clip of a demonstration dataset; verifies its shards"),
     Command(("eval", "tracker"), "tools.tracker", "EvalTrackerArgs", "run_eval_tracker", "track every clip to its end; success, G-MPJPE, MPJPE, acc/vel errors (JSON)"),
     Command(("plot", "training"), "tools.curve", "PlotTrainingArgs", "run_plot_training", "a training run's reward, episode length and steps/s: PNG + JSON summary"),
     Command(("export", "usd"), "tools.scene", "ExportUsdArgs", "run_export_usd", "write a clip or rollout as a USD scene"),
@@ -47,10 +48,11 @@ def _usage() -> str:
 # What a command raises for bad input or an unusable machine: one line on stderr, no traceback
 # (give --debug for it). Anything else is a bug and keeps its traceback.
 def _user_errors() -> tuple[type[BaseException], ...]:
+    from reaction.demos import DemoDataError
     from reaction.motion.errors import MotionDataError
     from reaction.sim import SimulationInputError
 
-    return (MotionDataError, SimulationInputError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError, RuntimeError)
+    return (DemoDataError, MotionDataError, SimulationInputError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError, RuntimeError)
 
 
 def main(argv: list[str] | None = None) -> int:

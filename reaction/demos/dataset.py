@@ -1,0 +1,244 @@
+"""The demonstration dataset: state-action trajectories of both partners, in shards.
+
+Layout of a dataset folder:
+    manifest.json             format, the generating config, the tracker's identity, the clip list,
+                              and per shard: its items, step count and checksum
+    shard_00000/ ...          one folder per shard, one uncompressed .npy per array
+
+An item is one kept stretch of one tracking attempt: per control step t (leading axis T) and
+person (axis H = 2), the simulated state before the step, the PD targets applied at it, and the
+reference frame it tracked. Shards hold whole items, in the order they were added, and close once
+they hold ``shard_steps`` steps. Why .npy folders: a reader memory-maps them (no decompression, no
+loading of what a batch does not touch), and a shard is written in a temporary folder that is
+renamed into place, so a killed job never leaves half a shard under a shard's name.
+
+Resuming: a writer opened on an existing folder checks that the config and tracker are the same,
+drops temporary folders and shards whose checksum fails (their items are pending again), and
+reports which items are done; items added again in the same order give the same shards.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from reaction.humanoid import skeleton as sk
+from reaction.io.files import atomic_write_text
+
+FORMAT = "physreaction-demos-1"
+MANIFEST = "manifest.json"
+# Per-step arrays of an item: name -> shape after (T, H), and dtype.
+STEP_ARRAYS: dict[str, tuple[tuple[int, ...], str]] = {
+    "root_pos_w": ((3,), "float32"),  # m
+    "root_quat_w": ((4,), "float32"),  # x, y, z, w
+    "root_lin_vel_w": ((3,), "float32"),  # m/s of the pelvis origin
+    "root_ang_vel_w": ((3,), "float32"),  # rad/s
+    "joint_angles": ((sk.NUM_DOFS,), "float32"),  # rad
+    "joint_velocities": ((sk.NUM_DOFS,), "float32"),  # rad/s
+    "pd_targets": ((sk.NUM_DOFS,), "float32"),  # rad, the action applied at step t
+}
+REFERENCE_FRAME = "reference_frame"  # (T,) int32: the clip frame of the state at step t
+
+
+class DemoDataError(ValueError):
+    """A demonstration dataset that cannot be used as asked (foreign, mixed or damaged)."""
+
+
+@dataclass
+class DemoItem:
+    clip: str
+    attempt: int
+    start_frame: int
+    arrays: dict[str, np.ndarray]  # STEP_ARRAYS names -> (T, H, ...); REFERENCE_FRAME -> (T,)
+    quality: dict = field(default_factory=dict)  # e.g. mean tracking error (m), success
+
+    @property
+    def steps(self) -> int:
+        return int(self.arrays[REFERENCE_FRAME].shape[0])
+
+    def check(self) -> None:
+        steps = self.steps
+        for name, (tail, _) in STEP_ARRAYS.items():
+            if name not in self.arrays:
+                raise DemoDataError(f"item {self.key}: missing array {name!r}")
+            if self.arrays[name].shape != (steps, 2, *tail):
+                raise DemoDataError(f"item {self.key}: {name!r} has shape {self.arrays[name].shape}, expected {(steps, 2, *tail)}")
+            if not np.isfinite(self.arrays[name]).all():
+                raise DemoDataError(f"item {self.key}: {name!r} holds NaN or infinite values")
+
+    @property
+    def key(self) -> str:
+        return item_key(self.clip, self.attempt, self.start_frame)
+
+
+def item_key(clip: str, attempt: int, start_frame: int) -> str:
+    return f"{clip}#{attempt}@{start_frame}"
+
+
+def _shard_name(index: int) -> str:
+    return f"shard_{index:05d}"
+
+
+def _folder_checksum(folder: Path) -> str:
+    digest = hashlib.sha256()
+    for path in sorted(folder.iterdir()):
+        digest.update(path.name.encode())
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+class DemoWriter:
+    """Adds items to a dataset folder shard by shard; reopening the folder resumes it."""
+
+    def __init__(self, out: str | os.PathLike, config: dict, tracker: str, clips: list[str], shard_steps: int = 4096):
+        if shard_steps < 1:
+            raise ValueError(f"shard_steps must be at least 1, got {shard_steps}")
+        self.out = Path(out)
+        self.shard_steps = shard_steps
+        self.manifest = {"format": FORMAT, "config": json.loads(json.dumps(config)), "tracker": tracker, "clips": list(clips), "shard_steps": shard_steps, "shards": []}
+        self._buffer: list[DemoItem] = []
+        self.dropped: list[str] = []
+        for stale in self.out.glob(".shard_*"):  # a shard being written when the job died
+            shutil.rmtree(stale, ignore_errors=True)
+        path = self.out / MANIFEST
+        if path.is_file():
+            self._resume(json.loads(path.read_text()))
+
+    def _resume(self, existing: dict) -> None:
+        if existing.get("format") != FORMAT:
+            raise DemoDataError(f"{self.out}: not a demonstration dataset of this version (format {existing.get('format')!r})")
+        for key in ("config", "tracker", "clips", "shard_steps"):
+            if existing.get(key) != self.manifest[key]:
+                raise DemoDataError(f"{self.out}: holds a dataset of another {key}; give a new output folder")
+        kept = []
+        for shard in existing["shards"]:
+            folder = self.out / shard["name"]
+            if folder.is_dir() and _folder_checksum(folder) == shard["sha256"]:
+                kept.append(shard)
+            else:
+                self.dropped.append(shard["name"])
+                shutil.rmtree(folder, ignore_errors=True)
+        self.manifest["shards"] = kept
+        self._write_manifest()
+
+    def done(self) -> set[str]:
+        """Keys of the items already in the dataset (item_key)."""
+        return {item["key"] for shard in self.manifest["shards"] for item in shard["items"]}
+
+    def add(self, item: DemoItem) -> None:
+        item.check()
+        self._buffer.append(item)
+        if sum(i.steps for i in self._buffer) >= self.shard_steps:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered items as one shard (nothing if the buffer is empty)."""
+        if not self._buffer:
+            return
+        index = self._next_index()
+        name = _shard_name(index)
+        self.out.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=self.out))
+        try:
+            for array in (*STEP_ARRAYS, REFERENCE_FRAME):
+                dtype = "int32" if array == REFERENCE_FRAME else STEP_ARRAYS[array][1]
+                np.save(tmp / f"{array}.npy", np.concatenate([i.arrays[array].astype(dtype) for i in self._buffer]), allow_pickle=False)
+            checksum = _folder_checksum(tmp)
+            os.replace(tmp, self.out / name)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        offset, items = 0, []
+        for item in self._buffer:
+            items.append({"key": item.key, "clip": item.clip, "attempt": item.attempt, "start_frame": item.start_frame,
+                          "offset": offset, "steps": item.steps, "quality": item.quality})  # fmt: skip
+            offset += item.steps
+        self.manifest["shards"].append({"name": name, "index": index, "steps": offset, "sha256": checksum, "items": items})
+        self.manifest["shards"].sort(key=lambda shard: shard["index"])
+        self._write_manifest()
+        self._buffer = []
+
+    def _next_index(self) -> int:
+        used = {shard["index"] for shard in self.manifest["shards"]}
+        index = 0
+        while index in used:
+            index += 1
+        return index
+
+    def _write_manifest(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.out / MANIFEST, json.dumps(self.manifest, indent=1) + "\n")
+
+    def close(self) -> None:
+        self.flush()
+
+
+class DemoDataset:
+    """Reads a dataset folder without loading it: shards are memory-mapped on first use."""
+
+    def __init__(self, folder: str | os.PathLike):
+        self.folder = Path(folder)
+        path = self.folder / MANIFEST
+        if not path.is_file():
+            raise DemoDataError(f"{self.folder}: no {MANIFEST} (not a demonstration dataset)")
+        self.manifest = json.loads(path.read_text())
+        if self.manifest.get("format") != FORMAT:
+            raise DemoDataError(f"{self.folder}: not a demonstration dataset of this version (format {self.manifest.get('format')!r})")
+        self.shards = self.manifest["shards"]
+        self._open: dict[str, dict[str, np.ndarray]] = {}
+
+    @property
+    def steps(self) -> int:
+        return sum(shard["steps"] for shard in self.shards)
+
+    def verify(self) -> list[str]:
+        """Problems found: missing or damaged shards (empty when the dataset is whole)."""
+        problems = []
+        for shard in self.shards:
+            folder = self.folder / shard["name"]
+            if not folder.is_dir():
+                problems.append(f"{shard['name']}: missing")
+            elif _folder_checksum(folder) != shard["sha256"]:
+                problems.append(f"{shard['name']}: checksum mismatch (truncated or changed)")
+        return problems
+
+    def shard_arrays(self, shard: dict) -> dict[str, np.ndarray]:
+        if shard["name"] not in self._open:
+            folder = self.folder / shard["name"]
+            self._open[shard["name"]] = {p.stem: np.load(p, mmap_mode="r", allow_pickle=False) for p in sorted(folder.glob("*.npy"))}
+        return self._open[shard["name"]]
+
+    def items(self) -> Iterator[tuple[dict, dict[str, np.ndarray]]]:
+        """(item record, its arrays as views (T, H, ...)) in dataset order."""
+        for shard in self.shards:
+            arrays = self.shard_arrays(shard)
+            for item in shard["items"]:
+                window = slice(item["offset"], item["offset"] + item["steps"])
+                yield item, {name: array[window] for name, array in arrays.items()}
+
+    def transitions(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """A batch of (s_t, a_t, s_t+1) of both persons, drawn uniformly over all transitions:
+        for every step array ``name``, ``name`` (B, H, ...) at t and ``next_name`` at t + 1."""
+        spans = [(shard, item) for shard in self.shards for item in shard["items"] if item["steps"] > 1]
+        if not spans:
+            raise DemoDataError(f"{self.folder}: no item has two steps")
+        counts = np.array([item["steps"] - 1 for _, item in spans], dtype=np.int64)
+        picks = rng.choice(len(spans), size=batch_size, p=counts / counts.sum())
+        steps = (rng.random(batch_size) * counts[picks]).astype(np.int64)
+        batch: dict[str, list[np.ndarray]] = {}
+        for (shard, item), step in zip((spans[i] for i in picks), steps):
+            arrays = self.shard_arrays(shard)
+            t = item["offset"] + step
+            for name in STEP_ARRAYS:
+                batch.setdefault(name, []).append(arrays[name][t])
+                batch.setdefault(f"next_{name}", []).append(arrays[name][t + 1])
+        return {name: np.stack(values) for name, values in batch.items()}

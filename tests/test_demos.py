@@ -1,0 +1,109 @@
+"""The demonstration dataset: shards round-trip, a resumed writer reproduces an uninterrupted one,
+a damaged shard is found and rewritten, and a folder of another config is refused."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from reaction.demos import DemoDataError, DemoDataset, DemoItem, DemoWriter
+from reaction.demos.dataset import REFERENCE_FRAME, STEP_ARRAYS
+
+CONFIG = {"attempts": 2, "min_window_s": 2.0}
+
+
+def _items(count: int = 7) -> list[DemoItem]:
+    rng = np.random.default_rng(0)
+    items = []
+    for i in range(count):
+        steps = 5 + 3 * i
+        arrays = {name: rng.normal(size=(steps, 2, *tail)).astype(dtype) for name, (tail, dtype) in STEP_ARRAYS.items()}
+        arrays[REFERENCE_FRAME] = np.arange(steps, dtype=np.int32) + 10 * i
+        items.append(DemoItem(clip=f"clip{i % 3}", attempt=i // 3, start_frame=10 * i, arrays=arrays, quality={"mean_error_m": 0.01 * i}))
+    return items
+
+
+def _write(folder, items, shard_steps=20, stop_after=None) -> DemoWriter:
+    writer = DemoWriter(folder, CONFIG, tracker="sha256:abc", clips=["clip0", "clip1", "clip2"], shard_steps=shard_steps)
+    done = writer.done()
+    for n, item in enumerate(i for i in items if i.key not in done):
+        if stop_after is not None and n == stop_after:
+            return writer  # killed: the buffer is lost, written shards stay
+        writer.add(item)
+    writer.close()
+    return writer
+
+
+def _checksums(folder) -> list[str]:
+    return [shard["sha256"] for shard in json.loads((folder / "manifest.json").read_text())["shards"]]
+
+
+def test_items_round_trip_and_transitions_pair_consecutive_steps(tmp_path):
+    items = _items()
+    _write(tmp_path / "demos", items)
+    dataset = DemoDataset(tmp_path / "demos")
+    assert dataset.verify() == [] and dataset.steps == sum(i.steps for i in items)
+    read = list(dataset.items())
+    assert [record["key"] for record, _ in read] == [i.key for i in items]
+    for (record, arrays), item in zip(read, items):
+        for name in (*STEP_ARRAYS, REFERENCE_FRAME):
+            assert np.array_equal(arrays[name], item.arrays[name])
+    batch = dataset.transitions(64, np.random.default_rng(1))
+    assert batch["joint_angles"].shape == (64, 2, 69) and batch["next_pd_targets"].shape == (64, 2, 69)
+    # Every pair is two consecutive steps of one item.
+    rows = {tuple(item.arrays["joint_angles"][t, 0, :3]): (k, t) for k, item in enumerate(items) for t in range(item.steps)}
+    for now, after in zip(batch["joint_angles"], batch["next_joint_angles"]):
+        (k, t), (k2, t2) = rows[tuple(now[0, :3])], rows[tuple(after[0, :3])]
+        assert k == k2 and t2 == t + 1
+
+
+@pytest.mark.parametrize("kill_after", [1, 2, 3, 4, 6])
+def test_a_killed_and_resumed_writer_gives_the_same_shards(tmp_path, kill_after):
+    items = _items()
+    _write(tmp_path / "whole", items)
+    _write(tmp_path / "resumed", items, stop_after=kill_after)
+    (tmp_path / "resumed" / ".shard_00009.half").mkdir(parents=True)  # a shard being written when the job died
+    _write(tmp_path / "resumed", items)
+    assert _checksums(tmp_path / "resumed") == _checksums(tmp_path / "whole")
+    assert not list((tmp_path / "resumed").glob(".shard_*"))
+
+
+def test_a_damaged_shard_is_found_and_rewritten_on_resume(tmp_path):
+    items = _items()
+    _write(tmp_path / "demos", items)
+    expected = _checksums(tmp_path / "demos")
+    damaged = tmp_path / "demos" / "shard_00001" / "joint_angles.npy"
+    damaged.write_bytes(damaged.read_bytes()[:100])  # truncated
+    assert DemoDataset(tmp_path / "demos").verify() == ["shard_00001: checksum mismatch (truncated or changed)"]
+    writer = _write(tmp_path / "demos", items)
+    assert writer.dropped == ["shard_00001"]
+    assert DemoDataset(tmp_path / "demos").verify() == []
+    assert sorted(_checksums(tmp_path / "demos")) == sorted(expected)
+
+
+def test_a_folder_of_another_config_or_tracker_is_refused(tmp_path):
+    _write(tmp_path / "demos", _items(3))
+    with pytest.raises(DemoDataError, match="another config"):
+        DemoWriter(tmp_path / "demos", {**CONFIG, "attempts": 10}, tracker="sha256:abc", clips=["clip0", "clip1", "clip2"], shard_steps=20)
+    with pytest.raises(DemoDataError, match="another tracker"):
+        DemoWriter(tmp_path / "demos", CONFIG, tracker="sha256:other", clips=["clip0", "clip1", "clip2"], shard_steps=20)
+    bad = _items(1)[0]
+    bad.arrays["pd_targets"] = bad.arrays["pd_targets"][:, :, :10]
+    with pytest.raises(DemoDataError, match="pd_targets"):
+        DemoWriter(tmp_path / "other", CONFIG, tracker="t", clips=[]).add(bad)
+    assert not (tmp_path / "other").exists()
+
+
+def test_demos_info_reports_the_dataset_and_fails_on_a_damaged_shard(tmp_path, capsys):
+    from tools.cli import main
+
+    _write(tmp_path / "demos", _items())
+    assert main(["demos", "info", str(tmp_path / "demos")]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["clips"]["clip0"]["items"] == 3 and summary["steps"] == sum(i.steps for i in _items())
+    (tmp_path / "demos" / "shard_00000" / "pd_targets.npy").write_bytes(b"")
+    assert main(["demos", "info", str(tmp_path / "demos")]) == 1
+    assert "shard_00000" in capsys.readouterr().err
+    assert main(["demos", "info", str(tmp_path)]) == 1  # no manifest: not a dataset
