@@ -3,7 +3,9 @@
 The model is the one Newton builds for ``PairedSimulation(cpu_solver="mujoco")``, so the physics is
 the project's (same bodies, gains, limits, contacts, solver settings); only the stepping differs:
 ``mujoco.rollout`` runs a batch of trajectories on a thread pool, which is several times faster
-than stepping worlds one by one through Newton, and the state stays in float64.
+than stepping worlds one by one through Newton, and the state stays in float64. Both follow the
+same trajectory to about 1e-6 m over 20 noisy control steps, at any heading
+(``python -m benchmarks.backend_agreement``).
 
 A state here is MuJoCo's full physics state (``mjSTATE_FULLPHYSICS``: time, qpos, qvel) plus the
 solver's warm start (``qacc_warmstart``), which the constraint solver starts from; with both, a
