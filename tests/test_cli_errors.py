@@ -104,11 +104,18 @@ BAD_INPUTS = [
     ("demo", "--interaction juggling", "unknown interaction"),
     ("demo", "--checkpoint {random}", "not a readable tracker checkpoint"),
     ("demo", "--device cuda", "no CUDA"),
+    ("demos generate", "", "nothing to track"),
+    ("demos generate", "--builtin --samples 0", "--samples"),
+    ("demos generate", "--builtin --job.attempts 0", "attempts"),
+    ("demos generate", "--motions {truncated}", "not a readable clip"),
+    ("demos generate", "--motions {missing}", "no such file"),
+    ("demos info", "{missing}", "no manifest.json"),
+    ("demos info", "{empty_dir}", "no manifest.json"),
     ("plot training", "{missing}", "no such scalars file"),
     ("plot training", "{empty_run}", "no episode"),
 ]
 OUTPUT_OPTION = {"data convert": "--out", "data info": None, "export usd": "--out", "render": "--out", "eval tracker": "--out",
-                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out",
+                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None,
                  "plot training": "--out"}  # fmt: skip
 
 

@@ -107,3 +107,53 @@ def test_demos_info_reports_the_dataset_and_fails_on_a_damaged_shard(tmp_path, c
     assert main(["demos", "info", str(tmp_path / "demos")]) == 1
     assert "shard_00000" in capsys.readouterr().err
     assert main(["demos", "info", str(tmp_path)]) == 1  # no manifest: not a dataset
+
+
+@pytest.fixture(scope="module")
+def short_clips():
+    import dataclasses
+
+    from reaction.motion.procedural import builtin_clips
+
+    keys = ("root_pos_w", "root_quat_w", "joint_angles", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities", "foot_contact")
+    return [dataclasses.replace(c, **{k: getattr(c, k)[:, :10] for k in keys}) for c in builtin_clips(["wave_and_wave_back", "high_five"])]
+
+
+def _generate(out, clips, **kwargs):
+    from tasks.tracking.demos import DemoJobConfig, generate_demos
+    from tasks.tracking.sampling import SamplingTrackerConfig
+
+    config = DemoJobConfig(attempts=2, min_window_s=0.1, margin_s=0.0, shard_steps=20)
+    return generate_demos(clips, out, config, SamplingTrackerConfig(samples=8, elites=2), threads=1, **kwargs)
+
+
+def test_generated_demos_replay_exactly_and_a_killed_job_resumes_to_the_same_shards(tmp_path, short_clips):
+    from tasks.tracking.demos import DemoJobConfig, kept_window
+    from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
+
+    _generate(tmp_path / "whole", short_clips)
+    dataset = DemoDataset(tmp_path / "whole")
+    records = list(dataset.items())
+    assert len(records) == 4 and dataset.verify() == []  # 2 clips x 2 attempts, each tracked to its end here
+    # A demo replays exactly: its actions from its first state give its states.
+    tracker = SamplingTracker(SamplingTrackerConfig(samples=8, elites=2), threads=1)
+    record, arrays = records[0]
+    first = tracker.engine.initial_state(**{k: np.asarray(arrays[k][0], np.float64) for k in STEP_ARRAYS if k != "pd_targets"})
+    _, physics, _ = tracker.engine.advance(first, np.asarray(arrays["pd_targets"], np.float64)[None, :-1])
+    replayed = tracker.engine.coordinates(physics[0])
+    assert np.allclose(replayed.joint_angles, arrays["joint_angles"][1:], atol=1e-5)
+    assert np.allclose(replayed.root_pos_w, arrays["root_pos_w"][1:], atol=1e-5)
+    tracker.close()
+    # Killed after 1 and after 3 attempts, then rerun: the same shards.
+    for kill in (1, 3):
+        _generate(tmp_path / f"killed{kill}", short_clips, stop_after_attempts=kill)
+        _generate(tmp_path / f"killed{kill}", short_clips)
+        assert _checksums(tmp_path / f"killed{kill}") == _checksums(tmp_path / "whole")
+    # Kept windows never include a frame past the threshold, and end before the failure.
+    config = DemoJobConfig(threshold_m=0.5, min_window_s=1.0, margin_s=0.5)
+    distance = np.zeros((100, 2))
+    distance[70:, 1] = 0.6
+    assert kept_window(distance, 30.0, config) == (0, 55)
+    assert kept_window(distance[:40].copy(), 30.0, config) == (0, 39)
+    distance[20:, 0] = 0.7
+    assert kept_window(distance, 30.0, config) is None

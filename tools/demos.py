@@ -1,15 +1,72 @@
-"""`physreaction demos info`: what a demonstration dataset holds, and whether it is whole."""
+"""`physreaction demos generate | info`: make a demonstration dataset; what it holds, whether it is whole."""
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
 from reaction.demos import DemoDataError, DemoDataset
+from tasks.tracking.demos import DemoJobConfig
+from tasks.tracking.sampling import SamplingTrackerConfig
+from tools import checks
+
+
+@dataclass
+class DemosGenerateArgs:
+    """Track every clip --attempts times and keep what stays on the reference (both partners),
+    into a sharded dataset; rerunning the same command after a kill resumes it."""
+
+    motions: tuple[Path, ...] = ()
+    """canonical two-person clip files or folders"""
+    builtin: bool = False
+    """also the built-in interactions"""
+    tracker: Literal["sampling"] = "sampling"
+    """sampling: the sampling-based tracker (the RL tracker is not wired in yet)"""
+    out: Path = Path("outputs/demos")
+    """dataset folder (manifest.json and shards)"""
+    samples: int = 128
+    """the sampling tracker's rollouts per 0.1 s window"""
+    threads: int | None = None
+    """CPU threads for the rollouts; None: all cores"""
+    job: DemoJobConfig = field(default_factory=DemoJobConfig)
+    sampling: SamplingTrackerConfig = field(default_factory=SamplingTrackerConfig)
+
+    def check(self) -> None:
+        checks.at_least("--samples", self.samples, 1)
+        checks.at_least("--threads", self.threads, 1)
+        self.job.check()
+        if not self.motions and not self.builtin:
+            raise ValueError("nothing to track: give --motions or --builtin")
+
+
+def run_demos_generate(args: DemosGenerateArgs) -> int:
+    import dataclasses
+
+    from tqdm import tqdm
+
+    from tasks.tracking.clips import load_clips
+    from tasks.tracking.demos import generate_demos
+
+    clips = load_clips(args.motions, args.builtin)
+    sampling = dataclasses.replace(args.sampling, samples=args.samples, elites=min(args.sampling.elites, args.samples))
+    sampling.validate()
+    kept = {"attempts": 0, "items": 0}
+    with tqdm(total=len(clips) * args.job.attempts, desc="attempts", unit="attempt") as bar:
+
+        def progress(key: str, items: int) -> None:
+            kept["attempts"] += 1
+            kept["items"] += items
+            bar.set_postfix(kept=f"{kept['items']}/{kept['attempts']}", last=key)
+            bar.update(1)
+
+        writer = generate_demos(clips, args.out, args.job, sampling, threads=args.threads, progress=progress)
+    if writer.dropped:
+        print(f"rewrote damaged shards: {', '.join(writer.dropped)}")
+    return run_demos_info(DemosInfoArgs(args.out))
 
 
 @dataclass

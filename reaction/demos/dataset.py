@@ -107,6 +107,7 @@ class DemoWriter:
         self.shard_steps = shard_steps
         self.manifest = {"format": FORMAT, "config": json.loads(json.dumps(config)), "tracker": tracker, "clips": list(clips), "shard_steps": shard_steps, "shards": []}
         self._buffer: list[DemoItem] = []
+        self._buffered_attempts: list[str] = []
         self.dropped: list[str] = []
         for stale in self.out.glob(".shard_*"):  # a shard being written when the job died
             shutil.rmtree(stale, ignore_errors=True)
@@ -135,6 +136,19 @@ class DemoWriter:
         """Keys of the items already in the dataset (item_key)."""
         return {item["key"] for shard in self.manifest["shards"] for item in shard["items"]}
 
+    def attempts_done(self) -> set[str]:
+        """The attempts (``add_attempt`` keys) whose items are all in written shards."""
+        return {attempt for shard in self.manifest["shards"] for attempt in shard.get("attempts", [])}
+
+    def add_attempt(self, attempt: str, items: list[DemoItem]) -> None:
+        """The items one attempt kept (possibly none); the attempt counts as done once they are written."""
+        for item in items:
+            item.check()
+        self._buffer.extend(items)
+        self._buffered_attempts.append(attempt)
+        if sum(i.steps for i in self._buffer) >= self.shard_steps:
+            self.flush()
+
     def add(self, item: DemoItem) -> None:
         item.check()
         self._buffer.append(item)
@@ -142,8 +156,13 @@ class DemoWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Write the buffered items as one shard (nothing if the buffer is empty)."""
+        """Write the buffered items as one shard (nothing if the buffer is empty; attempts that
+        kept no item are then recorded with the last shard)."""
         if not self._buffer:
+            if self._buffered_attempts and self.manifest["shards"]:
+                self.manifest["shards"][-1].setdefault("attempts", []).extend(self._buffered_attempts)
+                self._buffered_attempts = []
+                self._write_manifest()
             return
         index = self._next_index()
         name = _shard_name(index)
@@ -162,7 +181,8 @@ class DemoWriter:
             items.append({"key": item.key, "clip": item.clip, "attempt": item.attempt, "start_frame": item.start_frame,
                           "offset": offset, "steps": item.steps, "quality": item.quality})  # fmt: skip
             offset += item.steps
-        self.manifest["shards"].append({"name": name, "index": index, "steps": offset, "sha256": checksum, "items": items})
+        self.manifest["shards"].append({"name": name, "index": index, "steps": offset, "sha256": checksum, "items": items, "attempts": self._buffered_attempts})
+        self._buffered_attempts = []
         self.manifest["shards"].sort(key=lambda shard: shard["index"])
         self._write_manifest()
         self._buffer = []

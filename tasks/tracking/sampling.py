@@ -160,15 +160,16 @@ class SamplingTracker:
         return cost.sum(-1).numpy()
 
     # ------------------------------------------------------------------------------------------
-    def track(self, clip: InteractionClip, progress=None) -> SamplingResult:
-        """Track both partners of ``clip`` (30 fps, 2 persons) from its first frame to its last."""
+    def track(self, clip: InteractionClip, progress=None, seed: int | None = None) -> SamplingResult:
+        """Track both partners of ``clip`` (30 fps, 2 persons) from its first frame to its last;
+        ``seed`` (default: the config's) draws the perturbations, so seeds give distinct attempts."""
         if clip.num_persons != HUMANOIDS_PER_WORLD:
             raise ValueError(f"{clip.name}: the sampling tracker tracks two-person clips, this one has {clip.num_persons}")
         if abs(clip.fps - self.sim_config.control_hz) > 1e-6:
             raise ValueError(f"{clip.name}: clip is at {clip.fps:g} fps, the controller steps at {self.sim_config.control_hz:g} Hz")
         cfg = self.config
         start_time = time.perf_counter()
-        rng = np.random.default_rng(cfg.seed)
+        rng = np.random.default_rng(cfg.seed if seed is None else seed)
         H, D = HUMANOIDS_PER_WORLD, sk.NUM_DOFS
         reference_angles = np.moveaxis(clip.joint_angles, 0, 1).astype(np.float64)  # (T, H, D)
         first = self.first_state(clip)
