@@ -57,6 +57,24 @@ def test_reward_terms_match_hand_computed_values():
     torque = torch.full((1, NUM_DOFS), 10.0)
     velocity = torch.full((1, NUM_DOFS), -0.5)
     assert terms.power_penalty(torque, velocity).item() == pytest.approx(69 * 5.0)
+    # No power penalty during an episode's first steps, the full one after them.
+    steps = torch.tensor([0, 3, 4])
+    skipped = terms.power_penalty(torque.expand(3, -1), velocity.expand(3, -1), steps, skip_steps=3)
+    assert skipped.tolist() == pytest.approx([0.0, 0.0, 69 * 5.0])
+
+
+def test_root_relative_position_reward_ignores_where_the_pair_stands_and_faces():
+    pos, quat, _, _ = _standing(1)
+    from reaction.math import quat_apply, quat_mul
+
+    yaw = quat_from_axis_angle(torch.tensor([0.0, 0.0, 0.9])).expand(1, NUM_BODIES, 4)
+    moved = quat_apply(yaw, pos) + torch.tensor([0.4, -0.3, 0.0])  # the whole humanoid drifted and turned
+    turned = quat_mul(yaw, quat)
+    assert terms.body_local_position_reward(moved, turned, pos, quat, k=100.0).item() == pytest.approx(1.0, abs=1e-5)
+    assert terms.body_position_reward(moved, pos, k=100.0).item() < 0.01  # the world-frame term has no gradient left
+    bent = pos.clone()
+    bent[0, 20] += torch.tensor([0.1, 0.0, 0.0])  # one hand 10 cm off: 0.01 m^2 over 3 components, 24 bodies
+    assert terms.body_local_position_reward(bent, quat, pos, quat, k=100.0).item() == pytest.approx(math.exp(-100 * 0.01 / 3 / 24), rel=1e-5)
 
 
 def test_termination_fires_past_the_threshold_but_ignores_the_feet():

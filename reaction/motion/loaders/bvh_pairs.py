@@ -32,6 +32,7 @@ class RetargetReport:
     max_error_mm: float
     per_joint_mean_error_mm: dict[str, float]
     scale: float
+    range_violation_rad: float = 0.0  # largest excess of a hinge over its range before the IK's final clamp
     source_partner_distance_m: np.ndarray | None = None  # (T,) pelvis distance, scaled source
     clip_partner_distance_m: np.ndarray | None = None  # (T,) pelvis distance, retargeted clip
 
@@ -41,6 +42,7 @@ class RetargetReport:
             "mean_error_mm": round(self.mean_error_mm, 2),
             "max_error_mm": round(self.max_error_mm, 2),
             "scale": round(self.scale, 4),
+            "range_violation_rad": round(self.range_violation_rad, 4),
             "per_joint_mean_error_mm": {k: round(v, 2) for k, v in self.per_joint_mean_error_mm.items()},
         }
         if self.source_partner_distance_m is not None:
@@ -142,6 +144,7 @@ def convert_bvh_group(
         max_error_mm=float(error_mm.max()),
         per_joint_mean_error_mm={sk.BODY_NAMES[b]: float(error_mm[..., k].mean()) for k, b in enumerate(bodies)},
         scale=scale,
+        range_violation_rad=result.range_violation_rad,
     )
     if len(paths) == 2:
         # Partner distance as the distance between the centroids of each person's matched joints.
