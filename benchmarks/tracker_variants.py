@@ -34,6 +34,8 @@ class TrackerVariantsArgs:
     """humanoids per variant"""
     salsa: Path = Path("../shared/data/cmu_salsa")
     device: str = "cuda"
+    save_interval: int = 50
+    """iterations between training checkpoints (OUT/NAME/model_*.pt): a lost machine costs only these"""
     variant: tuple[str, ...] = field(default_factory=lambda: DEFAULT_VARIANTS)
     """NAME=ARGS: extra `train tracker` arguments of each variant"""
 
@@ -58,7 +60,7 @@ def run(args: TrackerVariantsArgs) -> int:
         name, _, extra = variant.partition("=")
         command = _cli("train", "tracker", "--motions", *train_clips, "--device", args.device, "--num-envs", str(args.num_envs),
                        "--max-iterations", "100000", "--max-minutes", str(args.minutes), "--out", str(args.out / name),
-                       "--ppo.save-interval", "100000", *shlex.split(extra))  # fmt: skip
+                       "--ppo.save-interval", str(args.save_interval), *shlex.split(extra))  # fmt: skip
         log = open(args.out / f"{name}.log", "w")
         runs.append((name, subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT), log))
     failed = []

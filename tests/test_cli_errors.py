@@ -111,11 +111,17 @@ BAD_INPUTS = [
     ("demos generate", "--motions {missing}", "no such file"),
     ("demos info", "{missing}", "no manifest.json"),
     ("demos info", "{empty_dir}", "no manifest.json"),
+    ("train reactor", "--demos {missing}", "no such folder"),
+    ("train reactor", "--demos {clip}", "not a folder"),
+    ("train reactor", "--demos {empty_dir}", "no manifest.json"),
+    ("train reactor", "--demos {empty_dir} --device cuda", "no CUDA"),
+    ("train reactor", "--demos {empty_dir} --policy.fdm-horizons 0", "horizons"),
+    ("train reactor", "--demos {empty_dir} --stage policy", "no manifest.json"),
     ("plot training", "{missing}", "no such scalars file"),
     ("plot training", "{empty_run}", "no episode"),
 ]
 OUTPUT_OPTION = {"data convert": "--out", "data info": None, "export usd": "--out", "render": "--out", "eval tracker": "--out",
-                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None,
+                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None, "train reactor": "--out",
                  "plot training": "--out"}  # fmt: skip
 
 

@@ -24,6 +24,15 @@ def existing_file(option: str, path: Path | None) -> None:
         raise IsADirectoryError(f"{option} {path}: not a file")
 
 
+def existing_dir(option: str, path: Path | None) -> None:
+    if path is None:
+        return
+    if not path.exists():
+        raise FileNotFoundError(f"{option} {path}: no such folder")
+    if not path.is_dir():
+        raise NotADirectoryError(f"{option} {path}: not a folder")
+
+
 def usable_device(option: str, name: str) -> None:
     """A Warp/torch device name this machine can run on: cpu, cuda or cuda:N."""
     import torch

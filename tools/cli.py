@@ -28,6 +28,7 @@ COMMANDS: tuple[Command, ...] = (
     Command(("data", "info"), "tools.data", "InfoArgs", "run_info", "describe a canonical clip file"),
     Command(("data", "builtin"), "tools.data", "BuiltinArgs", "run_builtin", "write the built-in procedural interactions as clips"),
     Command(("train", "tracker"), "tools.tracker", "TrainTrackerArgs", "run_train_tracker", "train the motion tracker with rsl-rl PPO (torchrun for several GPUs)"),
+    Command(("train", "reactor"), "tools.reactor", "TrainReactorArgs", "run_train_reactor", "learn the reactor from demonstrations: VAEs, contrastive FDM, FDM-guided policy, IGSL"),
     Command(("track",), "tools.track", "TrackArgs", "run_track", "track clips without training (sampling-based) and write the rollouts and PD targets"),
     Command(("demos", "generate"), "tools.demos", "DemosGenerateArgs", "run_demos_generate", "track every clip several times, keep what stays on the reference: a sharded, resumable dataset"),
     Command(("demos", "info"), "tools.demos", "DemosInfoArgs", "run_demos_info", "items, hours and kept attempts per clip of a demonstration dataset; verifies its shards"),
@@ -53,7 +54,7 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from reaction.motion.errors import MotionDataError
     from reaction.sim import SimulationInputError
 
-    return (DemoDataError, MotionDataError, SimulationInputError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError, RuntimeError)
+    return (DemoDataError, MotionDataError, SimulationInputError, ValueError, FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError, RuntimeError)
 
 
 def main(argv: list[str] | None = None) -> int:

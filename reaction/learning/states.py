@@ -1,0 +1,74 @@
+"""The human state the reactor's models see (method spec, "Quantities").
+
+A human's state is its 24 body origins and their linear velocities, expressed in a frame on the
+ground: the frame's root position with the height kept (x, y removed) and the frame's heading
+(rotation about z) removed. Features, in this order: positions (24 x 3, m), then velocities
+(24 x 3, m/s): STATE_FEATURES = 144 per human.
+
+Which frame:
+- the policy's input s_sim_t = (actor at t, reactor at t, actor at t + 1) is in the reactor's frame
+  at t, so the partner's relative position is visible;
+- the VAEs and the forward dynamics model see one human in its own frame at the same time (its
+  canonical state). The paper's FDM maps s_t to s_t+1 of one human; giving s_t+1 in its own frame
+  too makes F a map between states of one kind, so that F can be chained over K steps (the
+  forecasting ablation) without frames drifting apart. The root's motion is still in the state:
+  in the body velocities.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from reaction.humanoid import skeleton as sk
+from reaction.humanoid.kinematics import HumanoidKinematics
+from reaction.math import quat_apply_inverse, quat_mul
+from reaction.math.rotations import heading_quat
+
+STATE_FEATURES = 2 * 3 * sk.NUM_BODIES
+"""per human: body positions and velocities, (24 x 3) each"""
+SIM_INPUT_FEATURES = 3 * STATE_FEATURES
+"""the policy's input: actor now, reactor now, actor next"""
+
+
+def body_states(
+    kinematics: HumanoidKinematics,
+    root_pos_w: torch.Tensor,
+    root_quat_w: torch.Tensor,
+    root_lin_vel_w: torch.Tensor,
+    root_ang_vel_w: torch.Tensor,
+    joint_angles: torch.Tensor,
+    joint_velocities: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Body origins (..., 24, 3) m and their linear velocities (..., 24, 3) m/s, world frame, from
+    generalised coordinates (root pose (..., 3), (..., 4) xyzw; world-frame root velocities; 69 hinge
+    angles and rates). The velocities are exact: the forward kinematics' derivative along the
+    coordinates' rates (a Jacobian-vector product), not a finite difference."""
+    zero = torch.zeros_like(root_ang_vel_w[..., :1])
+    # d/dt q = 0.5 * (omega_w, 0) * q for a world-frame angular velocity.
+    root_quat_rate = 0.5 * quat_mul(torch.cat([root_ang_vel_w, zero], dim=-1), root_quat_w)
+
+    def positions(pos, quat, angles):
+        return kinematics.forward(pos, quat, angles)[0]
+
+    body_pos_w, body_vel_w = torch.func.jvp(
+        positions, (root_pos_w, root_quat_w, joint_angles), (root_lin_vel_w, root_quat_rate, joint_velocities)
+    )
+    return body_pos_w, body_vel_w
+
+
+def human_state(
+    body_pos_w: torch.Tensor, body_vel_w: torch.Tensor, frame_pos_w: torch.Tensor, frame_quat_w: torch.Tensor
+) -> torch.Tensor:
+    """A human's state (..., 144) in a ground frame: body_pos_w, body_vel_w (..., 24, 3); the frame
+    is at frame_pos_w (..., 3) (its height ignored) with the heading of frame_quat_w (..., 4)."""
+    heading = heading_quat(frame_quat_w)[..., None, :].expand(*body_pos_w.shape[:-1], 4)
+    offset = body_pos_w.clone()
+    offset[..., :2] -= frame_pos_w[..., None, :2]
+    positions = quat_apply_inverse(heading, offset)
+    velocities = quat_apply_inverse(heading, body_vel_w)
+    return torch.cat([positions.flatten(-2), velocities.flatten(-2)], dim=-1)
+
+
+def state_positions(state: torch.Tensor) -> torch.Tensor:
+    """The body positions (..., 24, 3) of states (..., 144)."""
+    return state[..., : 3 * sk.NUM_BODIES].unflatten(-1, (sk.NUM_BODIES, 3))
