@@ -117,11 +117,18 @@ BAD_INPUTS = [
     ("train reactor", "--demos {empty_dir} --device cuda", "no CUDA"),
     ("train reactor", "--demos {empty_dir} --policy.fdm-horizons 0", "horizons"),
     ("train reactor", "--demos {empty_dir} --stage policy", "no manifest.json"),
+    ("react", "--reactor {random}", "nothing to react to"),
+    ("react", "--builtin --reactor {missing}", "no such file"),
+    ("react", "--builtin --reactor {random}", "not a readable reactor checkpoint"),
+    ("react", "--builtin --reactor {empty_pt}", "not a readable reactor checkpoint"),
+    ("react", "--builtin --reactor {random} --steps 0", "--steps"),
+    ("react", "--builtin --reactor {random} --device cuda", "no CUDA"),
+    ("react", "--actor {truncated} --reactor {random}", "not a readable"),
     ("plot training", "{missing}", "no such scalars file"),
     ("plot training", "{empty_run}", "no episode"),
 ]
 OUTPUT_OPTION = {"data convert": "--out", "data info": None, "export usd": "--out", "render": "--out", "eval tracker": "--out",
-                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None, "train reactor": "--out",
+                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None, "train reactor": "--out", "react": "--out",
                  "plot training": "--out"}  # fmt: skip
 
 

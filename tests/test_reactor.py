@@ -110,7 +110,7 @@ def test_features_are_split_by_clip_and_in_the_persons_frames(demos):
     assert positions[:, :, 0, 2].min() > 0.5  # and keeps its height above the ground
     has_next = data.train.steps_left > 0
     sim = data.train.sim_input[has_next]
-    assert torch.equal(sim[..., 144:288], data.train.state[has_next])  # the reactor part is its own state
+    assert torch.allclose(sim[..., 144:288], data.train.state[has_next], atol=1e-6)  # the reactor part is its own state
     assert not torch.equal(sim[..., :144], data.train.state[has_next].flip(1))  # the actor is in the reactor's frame
 
 

@@ -29,6 +29,7 @@ COMMANDS: tuple[Command, ...] = (
     Command(("data", "builtin"), "tools.data", "BuiltinArgs", "run_builtin", "write the built-in procedural interactions as clips"),
     Command(("train", "tracker"), "tools.tracker", "TrainTrackerArgs", "run_train_tracker", "train the motion tracker with rsl-rl PPO (torchrun for several GPUs)"),
     Command(("train", "reactor"), "tools.reactor", "TrainReactorArgs", "run_train_reactor", "learn the reactor from demonstrations: VAEs, contrastive FDM, FDM-guided policy, IGSL"),
+    Command(("react",), "tools.react", "ReactArgs", "run_react", "the reactor reacting in physics to each clip's actor, online: rollouts, USD, pictures, metrics"),
     Command(("track",), "tools.track", "TrackArgs", "run_track", "track clips without training (sampling-based) and write the rollouts and PD targets"),
     Command(("demos", "generate"), "tools.demos", "DemosGenerateArgs", "run_demos_generate", "track every clip several times, keep what stays on the reference: a sharded, resumable dataset"),
     Command(("demos", "info"), "tools.demos", "DemosInfoArgs", "run_demos_info", "items, hours and kept attempts per clip of a demonstration dataset; verifies its shards"),

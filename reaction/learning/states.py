@@ -24,6 +24,8 @@ from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.math import quat_apply_inverse, quat_mul
 from reaction.math.rotations import heading_quat
 
+FEATURES_VERSION = "body-pos-vel-1"
+"""what a reactor checkpoint records of the features it was trained on"""
 STATE_FEATURES = 2 * 3 * sk.NUM_BODIES
 """per human: body positions and velocities, (24 x 3) each"""
 SIM_INPUT_FEATURES = 3 * STATE_FEATURES
@@ -72,3 +74,27 @@ def human_state(
 def state_positions(state: torch.Tensor) -> torch.Tensor:
     """The body positions (..., 24, 3) of states (..., 144)."""
     return state[..., : 3 * sk.NUM_BODIES].unflatten(-1, (sk.NUM_BODIES, 3))
+
+
+def policy_input(
+    actor_pos_w: torch.Tensor,
+    actor_vel_w: torch.Tensor,
+    reactor_pos_w: torch.Tensor,
+    reactor_vel_w: torch.Tensor,
+    actor_next_pos_w: torch.Tensor,
+    actor_next_vel_w: torch.Tensor,
+    reactor_root_pos_w: torch.Tensor,
+    reactor_root_quat_w: torch.Tensor,
+) -> torch.Tensor:
+    """s_sim_t (..., 432): the actor now, the reactor now and the actor next, in the reactor's
+    frame now. Body positions and velocities (..., 24, 3) in the world; the reactor's root
+    (..., 3), (..., 4) xyzw. Training (from demos) and synthesis (from the simulation) both call
+    this, so the policy sees the same features in both."""
+    return torch.cat(
+        [
+            human_state(actor_pos_w, actor_vel_w, reactor_root_pos_w, reactor_root_quat_w),
+            human_state(reactor_pos_w, reactor_vel_w, reactor_root_pos_w, reactor_root_quat_w),
+            human_state(actor_next_pos_w, actor_next_vel_w, reactor_root_pos_w, reactor_root_quat_w),
+        ],
+        dim=-1,
+    )

@@ -23,7 +23,7 @@ import torch
 from reaction.demos import DemoDataError, DemoDataset
 from reaction.humanoid import skeleton as sk
 from reaction.humanoid.kinematics import HumanoidKinematics
-from reaction.learning.states import STATE_FEATURES, body_states, human_state
+from reaction.learning.states import STATE_FEATURES, body_states, human_state, policy_input
 
 PERSONS = 2
 NUM_ACTIONS = sk.NUM_DOFS
@@ -123,10 +123,10 @@ def item_split_features(
     sim_input = torch.zeros(steps, PERSONS, 3 * STATE_FEATURES, device=device)
     for reactor in range(PERSONS):  # two roles, not a loop over environments
         actor = 1 - reactor
-        frame_pos, frame_quat = root_pos_w[:-1, reactor], root_quat_w[:-1, reactor]
-        actor_now = human_state(body_pos_w[:-1, actor], body_vel_w[:-1, actor], frame_pos, frame_quat)
-        actor_next = human_state(body_pos_w[1:, actor], body_vel_w[1:, actor], frame_pos, frame_quat)
-        sim_input[:-1, reactor] = torch.cat([actor_now, state[:-1, reactor], actor_next], dim=-1)
+        sim_input[:-1, reactor] = policy_input(
+            body_pos_w[:-1, actor], body_vel_w[:-1, actor], body_pos_w[:-1, reactor], body_vel_w[:-1, reactor],
+            body_pos_w[1:, actor], body_vel_w[1:, actor], root_pos_w[:-1, reactor], root_quat_w[:-1, reactor],
+        )  # fmt: skip
     return state, action, sim_input
 
 

@@ -30,10 +30,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from reaction.humanoid import skeleton as sk
 from reaction.io.files import atomic_write_text
 from reaction.learning.losses import info_nce, latent_l2, top1_accuracy
 from reaction.learning.models import VAE, ForwardDynamics, ReactorPolicy
-from reaction.learning.states import SIM_INPUT_FEATURES, STATE_FEATURES, state_positions
+from reaction.learning.states import FEATURES_VERSION, SIM_INPUT_FEATURES, STATE_FEATURES, state_positions
 from tasks.reaction.data import NUM_ACTIONS, ReactorData, ReactorDataConfig, ReactorSplit, load_reactor_data
 
 CHECKPOINT_FORMAT = "physreaction-reactor-1"
@@ -144,7 +145,8 @@ class ReactorCheckpointError(ValueError):
 def save_checkpoint(path: Path, payload: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(path.name + ".tmp")
-    torch.save({"format": CHECKPOINT_FORMAT, **payload}, temporary)
+    humanoid = {"features": FEATURES_VERSION, "bodies": sk.NUM_BODIES, "dofs": sk.NUM_DOFS}
+    torch.save({"format": CHECKPOINT_FORMAT, "humanoid": humanoid, **payload}, temporary)
     temporary.replace(path)
 
 
@@ -173,6 +175,11 @@ def load_reactor_policy(path: str | Path, device: str | torch.device = "cpu") ->
     payload = load_checkpoint(Path(path), device)
     if "policy" not in payload.get("models", {}):
         raise ReactorCheckpointError(f"{path}: holds no reactor policy (stage {payload.get('stage')!r})")
+    wanted = {"features": FEATURES_VERSION, "bodies": sk.NUM_BODIES, "dofs": sk.NUM_DOFS}
+    if payload.get("humanoid") != wanted:
+        raise ReactorCheckpointError(
+            f"{path}: a reactor for another humanoid or features ({payload.get('humanoid')}; this build: {wanted})"
+        )
     policy_config = PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in payload["config"]["policy"].items()})
     policy = ReactorPolicy(SIM_INPUT_FEATURES, NUM_ACTIONS, policy_config.hidden, policy_config.init_std).to(device)
     policy.load_state_dict(payload["models"]["policy"])

@@ -1,0 +1,85 @@
+"""Batched online reaction synthesis: W pairs in Newton, the reactor policy acting in every world.
+
+Per control step and world: the actor's next kinematic state comes from outside (its clip or a
+live source), the actor is driven toward it by PD targets equal to its joint angles (or by given
+targets, e.g. demo actions), and the reactor by the policy reading s_sim_t = (actor now, reactor
+now, actor next). The features are reaction.learning.states' (the same as in training). Nothing
+leaves the device in the step path: a world that turns non-finite is reset to its last reset
+state by a mask, and counted.
+
+Shapes: W worlds, H = 2 humans per world, 24 bodies, 69 hinges.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from reaction.humanoid import skeleton as sk
+from reaction.humanoid.kinematics import HumanoidKinematics
+from reaction.learning.models import ReactorPolicy
+from reaction.learning.states import body_states, policy_input
+from reaction.sim.paired import PairedSimulation
+
+STATE_KEYS = ("root_pos_w", "root_quat_w", "joint_angles", "root_lin_vel_w", "root_ang_vel_w", "joint_velocities")
+
+
+class ReactionEnv:
+    """The reactor policy in every world of a PairedSimulation; the actor is humanoid ``actor_index``."""
+
+    def __init__(self, sim: PairedSimulation, policy: ReactorPolicy, actor_index: int = 0):
+        if actor_index not in (0, 1):
+            raise ValueError(f"actor index must be 0 or 1, got {actor_index}")
+        self.sim = sim
+        self.policy = policy.to(sim.torch_device).eval()
+        self.actor, self.reactor = actor_index, 1 - actor_index
+        self.kinematics = HumanoidKinematics(
+            sim.config.actor if actor_index == 0 else sim.config.reactor, device=sim.torch_device
+        )
+        W = sim.num_worlds
+        self._start = {key: torch.zeros(W, 2, 4 if key == "root_quat_w" else sk.NUM_DOFS if key in ("joint_angles", "joint_velocities") else 3,
+                                        device=sim.torch_device) for key in STATE_KEYS}  # fmt: skip
+        self._start["root_quat_w"][..., 3] = 1.0
+        self.nonfinite_resets = torch.zeros((), dtype=torch.long, device=sim.torch_device)
+        self._targets = torch.zeros(W, 2, sk.NUM_DOFS, device=sim.torch_device)
+
+    def reset(self, world_mask: torch.Tensor, actor: dict[str, torch.Tensor], reactor: dict[str, torch.Tensor]) -> None:
+        """Reset the worlds where world_mask (W,) holds to the given states (W, ...) per human
+        (keys STATE_KEYS; the others' rows are ignored); they are also the worlds' fallback."""
+        state = {}
+        for key in STATE_KEYS:
+            pair = [None, None]
+            pair[self.actor], pair[self.reactor] = actor[key], reactor[key]
+            state[key] = torch.stack(pair, dim=1).to(self.sim.torch_device, torch.float32)
+            self._start[key] = torch.where(world_mask.reshape(-1, 1, 1), state[key], self._start[key])
+        self.sim.reset_masked(world_mask, **self._start)
+
+    def observation(self, actor_next: dict[str, torch.Tensor]) -> torch.Tensor:
+        """s_sim (W, 432) for the actor's next states (W, ...)."""
+        sim, a, r = self.sim, self.actor, self.reactor
+        body_pos, body_vel = sim.body_pos_w, sim.body_lin_vel_w  # (W, 2, 24, 3)
+        next_pos, next_vel = body_states(self.kinematics, actor_next["root_pos_w"], actor_next["root_quat_w"], actor_next["root_lin_vel_w"],
+                                         actor_next["root_ang_vel_w"], actor_next["joint_angles"], actor_next["joint_velocities"])  # fmt: skip
+        return policy_input(body_pos[:, a], body_vel[:, a], body_pos[:, r], body_vel[:, r], next_pos, next_vel,
+                            sim.root_pos_w[:, r], sim.root_quat_w[:, r])  # fmt: skip
+
+    @torch.no_grad()
+    def step(self, actor_next: dict[str, torch.Tensor], actor_pd_targets: torch.Tensor | None = None) -> torch.Tensor:
+        """One control step of every world; returns the reactor's PD targets (W, 69) rad. A world
+        whose actor input or physics is not finite restarts from its last reset state."""
+        actor_next = {key: value.to(self.sim.torch_device, torch.float32) for key, value in actor_next.items()}
+        finite_input = torch.stack([torch.isfinite(v).flatten(1).all(-1) for v in actor_next.values()]).all(0)
+        clean = {key: torch.nan_to_num(value) for key, value in actor_next.items()}
+        clean["root_quat_w"] = torch.where(
+            finite_input[:, None], clean["root_quat_w"], torch.tensor([0.0, 0.0, 0.0, 1.0], device=self.sim.torch_device)
+        )
+        reactor_targets = self.policy(self.observation(clean))
+        self._targets[:, self.actor] = clean["joint_angles"] if actor_pd_targets is None else actor_pd_targets
+        self._targets[:, self.reactor] = reactor_targets
+        self._targets.copy_(
+            torch.where(finite_input[:, None, None] & torch.isfinite(self._targets), self._targets, self.sim.pd_target)
+        )
+        self.sim.step(self._targets)
+        broken = ~(torch.isfinite(self.sim.joint_q).flatten(1).all(-1) & finite_input)
+        self.nonfinite_resets += broken.sum()
+        self.sim.reset_masked(broken, **self._start)
+        return reactor_targets
