@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -133,3 +134,31 @@ def test_react_writes_rollouts_pictures_and_metrics_and_refuses_a_one_frame_clip
     short_path = short.save(tmp_path / "short.npz")
     assert main(["react", "--actor", str(short_path), "--reactor", str(checkpoint), "--out", str(tmp_path / "short_out")]) == 1
     assert not (tmp_path / "short_out").exists()
+
+
+def test_onnx_exports_act_like_torch(checkpoint, policy, tmp_path):
+    onnxruntime = pytest.importorskip("onnxruntime")
+    from reaction.io.onnx_export import export_onnx
+    from tools.cli import main
+
+    assert main(["export", "reactor", "--checkpoint", str(checkpoint), "--out", str(tmp_path / "reactor.onnx")]) == 0
+    clip = high_five()
+    session = ReactorSession(policy)
+    session.reset(actor=clip_state(clip, 0, 0), reactor=clip_state(clip, 0, 1))
+    observations = []
+    for t in range(4):
+        session.step(clip_state(clip, t + 1, 0))
+        observations.append(session.last_observation)
+    session.close()
+    inputs = torch.stack(observations)  # real features, not random draws
+    ort = onnxruntime.InferenceSession(str(tmp_path / "reactor.onnx"), providers=["CPUExecutionProvider"])
+    got = ort.run(["pd_targets"], {"s_sim": inputs.numpy()})[0]
+    np.testing.assert_allclose(got, policy(inputs).detach().numpy(), atol=1e-5, rtol=0)
+    # The committed tracker's actor, observations of its training scale.
+    from tasks.tracking.policy import tracker_export_module
+
+    module, features = tracker_export_module(Path(__file__).resolve().parents[1] / "assets" / "tracker" / "in_progress" / "tracker.pt")
+    normalizer = module.obs_normalizer  # draws of the observation statistics it was trained on
+    obs = normalizer._mean + normalizer._std * torch.randn(6, features, generator=torch.Generator().manual_seed(2))
+    _, difference = export_onnx(module, features, tmp_path / "tracker.onnx", "obs", "actions", check_inputs=obs)
+    assert difference < 1e-5

@@ -35,6 +35,8 @@ COMMANDS: tuple[Command, ...] = (
     Command(("demos", "info"), "tools.demos", "DemosInfoArgs", "run_demos_info", "items, hours and kept attempts per clip of a demonstration dataset; verifies its shards"),
     Command(("eval", "tracker"), "tools.tracker", "EvalTrackerArgs", "run_eval_tracker", "track every clip to its end; success, G-MPJPE, MPJPE, acc/vel errors (JSON)"),
     Command(("plot", "training"), "tools.curve", "PlotTrainingArgs", "run_plot_training", "a training run's reward, episode length and steps/s: PNG + JSON summary"),
+    Command(("export", "reactor"), "tools.export", "ExportReactorArgs", "run_export_reactor", "the reactor policy as ONNX (s_sim -> PD targets), checked against Torch"),
+    Command(("export", "tracker"), "tools.export", "ExportTrackerArgs", "run_export_tracker", "the tracker's actor as ONNX (observations -> actions), checked against Torch"),
     Command(("export", "usd"), "tools.scene", "ExportUsdArgs", "run_export_usd", "write a clip or rollout as a USD scene"),
     Command(("render",), "tools.scene", "RenderArgs", "run_render", "render a clip or rollout to PNG / GIF / MP4"),
 )

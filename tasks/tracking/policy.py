@@ -140,3 +140,18 @@ def track_clips(checkpoint: Path, clips: list[InteractionClip], device_name: str
         rollout.metadata.update({"reference": clip.name, "checkpoint": str(checkpoint)})
     trimmed = [trim_clip(r, c.num_frames) for r, c in zip(recorded, clips)]
     return TrackedRollout(clips, trimmed, metrics, steps * 2 * len(clips) / elapsed)
+
+
+def tracker_export_module(checkpoint: Path) -> tuple[torch.nn.Module, int]:
+    """The tracker's actor as a plain module obs (batch, features) -> actions (batch, 69), with
+    its observation normaliser, for ONNX export; and its observation size. No environment is
+    built: the observation size is read from the checkpoint."""
+    from tensordict import TensorDict
+
+    saved = read_checkpoint(checkpoint)
+    features = int(saved["actor_state_dict"]["mlp.0.weight"].shape[1])
+    groups = rsl_rl_train_config(_ppo_from(saved["infos"]["ppo"]))["obs_groups"]["actor"]
+    # The MLP reads its groups concatenated: one group of the full size stands for all of them.
+    example = TensorDict({name: torch.zeros(1, features if i == 0 else 0) for i, name in enumerate(groups)}, batch_size=[1])
+    actor = build_actor(saved, example, torch.device("cpu"), checkpoint)
+    return actor.as_onnx(verbose=False), features
