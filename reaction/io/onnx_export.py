@@ -14,7 +14,12 @@ from torch import nn
 
 
 def export_onnx(
-    module: nn.Module, input_features: int, out: str | os.PathLike, input_name: str, output_name: str, check_inputs: torch.Tensor | None = None
+    module: nn.Module,
+    input_features: int,
+    out: str | os.PathLike,
+    input_name: str,
+    output_name: str,
+    check_inputs: torch.Tensor | None = None,
 ) -> tuple[Path, float]:
     """Write ``module`` (eval mode, on the CPU) to ``out`` atomically; returns the path and the
     largest difference between ONNX Runtime's and Torch's outputs on ``check_inputs`` (batch,
@@ -31,7 +36,11 @@ def export_onnx(
     torch.onnx.export(module, (example,), str(temporary), input_names=[input_name], output_names=[output_name],
                       dynamic_axes={input_name: {0: "batch"}, output_name: {0: "batch"}}, opset_version=18, dynamo=False)  # fmt: skip
     session = onnxruntime.InferenceSession(str(temporary), providers=["CPUExecutionProvider"])
-    inputs = torch.randn(8, input_features, generator=torch.Generator().manual_seed(0)) if check_inputs is None else check_inputs.float().cpu()
+    inputs = (
+        torch.randn(8, input_features, generator=torch.Generator().manual_seed(0))
+        if check_inputs is None
+        else check_inputs.float().cpu()
+    )
     with torch.no_grad():
         expected = module(inputs).numpy()
     got = session.run([output_name], {input_name: inputs.numpy()})[0]
