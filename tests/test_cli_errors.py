@@ -109,6 +109,9 @@ BAD_INPUTS = [
     ("demos generate", "--builtin --job.attempts 0", "attempts"),
     ("demos generate", "--motions {truncated}", "not a readable clip"),
     ("demos generate", "--motions {missing}", "no such file"),
+    ("demos generate", "--builtin --rank 2 --world-size 2", "--rank"),
+    ("demos generate", "--builtin --world-size 0", "--rank"),
+    ("demos merge", "{empty_dir}", "no rank_"),
     ("demos info", "{missing}", "no manifest.json"),
     ("demos info", "{empty_dir}", "no manifest.json"),
     ("train reactor", "--demos {missing}", "no such folder"),
@@ -128,7 +131,7 @@ BAD_INPUTS = [
     ("plot training", "{empty_run}", "no episode"),
 ]
 OUTPUT_OPTION = {"data convert": "--out", "data info": None, "export usd": "--out", "render": "--out", "eval tracker": "--out",
-                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None, "train reactor": "--out", "react": "--out",
+                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None, "demos merge": None, "train reactor": "--out", "react": "--out",
                  "plot training": "--out"}  # fmt: skip
 
 

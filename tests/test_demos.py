@@ -157,3 +157,37 @@ def test_generated_demos_replay_exactly_and_a_killed_job_resumes_to_the_same_sha
     assert kept_window(distance[:40].copy(), 30.0, config) == (0, 39)
     distance[20:, 0] = 0.7
     assert kept_window(distance, 30.0, config) is None
+
+
+def test_two_ranks_in_two_processes_merge_into_the_one_process_dataset(tmp_path, short_clips):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tools.cli import main
+
+    clips = tmp_path / "clips"
+    for clip in short_clips:
+        clip.save(clips / f"{clip.name}.npz")
+    out = tmp_path / "ranks"
+    command = [sys.executable, "-m", "tools.cli", "demos", "generate", "--motions", str(clips), "--out", str(out), "--samples", "8", "--sampling.elites", "2",
+               "--threads", "1", "--job.attempts", "2", "--job.min-window-s", "0.1", "--job.margin-s", "0", "--job.shard-steps", "20", "--world-size", "2"]  # fmt: skip
+    root = Path(__file__).resolve().parents[1]
+    processes = [subprocess.Popen([*command, "--rank", str(rank)], cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for rank in (0, 1)]
+    for process in processes:
+        assert process.wait(timeout=600) == 0, process.stderr.read().decode()[-2000:]
+    assert main(["demos", "merge", str(out)]) == 0
+    # The same clips, attempts and steps as one process over all clips, and the same arrays.
+    _generate(tmp_path / "single", sorted(short_clips, key=lambda c: c.name))
+    merged, single = DemoDataset(out), DemoDataset(tmp_path / "single")
+    assert merged.verify() == [] and sorted(merged.manifest["clips"]) == sorted(single.manifest["clips"])
+
+    def items(dataset):
+        return {(r["clip"], r["attempt"], r["start_frame"], r["steps"]): a for r, a in dataset.items()}
+
+    merged_items, single_items = items(merged), items(single)
+    assert sorted(merged_items) == sorted(single_items)
+    for key, arrays in single_items.items():
+        assert all(np.array_equal(arrays[name], merged_items[key][name]) for name in arrays), key
+    (out / "rank_001" / "manifest.json").unlink()
+    assert main(["demos", "merge", str(out)]) == 1  # a missing rank is refused

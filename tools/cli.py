@@ -32,6 +32,7 @@ COMMANDS: tuple[Command, ...] = (
     Command(("react",), "tools.react", "ReactArgs", "run_react", "the reactor reacting in physics to each clip's actor, online: rollouts, USD, pictures, metrics"),
     Command(("track",), "tools.track", "TrackArgs", "run_track", "track clips without training (sampling-based) and write the rollouts and PD targets"),
     Command(("demos", "generate"), "tools.demos", "DemosGenerateArgs", "run_demos_generate", "track every clip several times, keep what stays on the reference: a sharded, resumable dataset"),
+    Command(("demos", "merge"), "tools.demos", "DemosMergeArgs", "run_demos_merge", "join the rank datasets of a demo job split over several processes into one"),
     Command(("demos", "info"), "tools.demos", "DemosInfoArgs", "run_demos_info", "items, hours and kept attempts per clip of a demonstration dataset; verifies its shards"),
     Command(("eval", "tracker"), "tools.tracker", "EvalTrackerArgs", "run_eval_tracker", "track every clip to its end; success, G-MPJPE, MPJPE, acc/vel errors (JSON)"),
     Command(("plot", "training"), "tools.curve", "PlotTrainingArgs", "run_plot_training", "a training run's reward, episode length and steps/s: PNG + JSON summary"),

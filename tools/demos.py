@@ -25,13 +25,18 @@ class DemosGenerateArgs:
     builtin: bool = False
     """also the built-in interactions"""
     tracker: Literal["sampling"] = "sampling"
-    """sampling: the sampling-based tracker (the RL tracker is not wired in yet)"""
+    """sampling: the sampling-based tracker (the RL tracker is not wired in yet: issue 20)"""
     out: Path = Path("outputs/demos")
     """dataset folder (manifest.json and shards)"""
     samples: int = 128
     """the sampling tracker's rollouts per 0.1 s window"""
     threads: int | None = None
     """CPU threads for the rollouts; None: all cores"""
+    rank: int | None = None
+    """this process's part of a job split over --world-size processes (default: torchrun's RANK, else 0)"""
+    world_size: int | None = None
+    """processes the clips are split over (default: torchrun's WORLD_SIZE, else 1); each writes
+    OUT/rank_NNN, and `physreaction demos merge OUT` joins them once all have finished"""
     job: DemoJobConfig = field(default_factory=DemoJobConfig)
     sampling: SamplingTrackerConfig = field(default_factory=SamplingTrackerConfig)
 
@@ -39,8 +44,19 @@ class DemosGenerateArgs:
         checks.at_least("--samples", self.samples, 1)
         checks.at_least("--threads", self.threads, 1)
         self.job.check()
+        rank, world_size = self.partition()
+        if world_size < 1 or not 0 <= rank < world_size:
+            raise ValueError(f"--rank {rank} must be in [0, --world-size {world_size})")
         if not self.motions and not self.builtin:
             raise ValueError("nothing to track: give --motions or --builtin")
+
+
+    def partition(self) -> tuple[int, int]:
+        import os
+
+        rank = self.rank if self.rank is not None else int(os.environ.get("RANK", "0"))
+        world_size = self.world_size if self.world_size is not None else int(os.environ.get("WORLD_SIZE", "1"))
+        return rank, world_size
 
 
 def run_demos_generate(args: DemosGenerateArgs) -> int:
@@ -63,10 +79,29 @@ def run_demos_generate(args: DemosGenerateArgs) -> int:
             bar.set_postfix(kept=f"{kept['items']}/{kept['attempts']}", last=key)
             bar.update(1)
 
-        writer = generate_demos(clips, args.out, args.job, sampling, threads=args.threads, progress=progress)
+        rank, world_size = args.partition()
+        writer = generate_demos(clips, args.out, args.job, sampling, threads=args.threads, progress=progress, rank=rank, world_size=world_size)
     if writer.dropped:
         print(f"rewrote damaged shards: {', '.join(writer.dropped)}")
-    return run_demos_info(DemosInfoArgs(args.out))
+    if world_size > 1:
+        print(f"rank {rank} of {world_size} done: {writer.out}; once every rank is, `physreaction demos merge {args.out}`")
+    return run_demos_info(DemosInfoArgs(writer.out))
+
+
+@dataclass
+class DemosMergeArgs:
+    """Join the rank datasets OUT/rank_*/ of a job split over several processes into one dataset
+    in OUT (its manifest points into the rank folders; nothing is copied)."""
+
+    folder: Annotated[Path, tyro.conf.Positional]
+
+
+def run_demos_merge(args: DemosMergeArgs) -> int:
+    from reaction.demos.dataset import merge_ranks
+
+    manifest = merge_ranks(args.folder)
+    print(f"merged {manifest['config']['merged_ranks']} ranks: {len(manifest['shards'])} shards, {len(manifest['clips'])} clips")
+    return run_demos_info(DemosInfoArgs(args.folder))
 
 
 @dataclass

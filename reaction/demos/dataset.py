@@ -262,3 +262,41 @@ class DemoDataset:
                 batch.setdefault(name, []).append(arrays[name][t])
                 batch.setdefault(f"next_{name}", []).append(arrays[name][t + 1])
         return {name: np.stack(values) for name, values in batch.items()}
+
+
+RANK_FOLDER = "rank_{:03d}"
+"""where rank r of a job split over several processes writes its part (inside the job's folder)"""
+
+
+def merge_ranks(folder: str | os.PathLike) -> dict:
+    """Merge the rank datasets folder/rank_*/ of one job into one dataset at ``folder``: a manifest
+    whose shards point into the rank folders (nothing is copied). Every rank 0..W-1 must be there,
+    whole, and of the same config and tracker. Returns the merged manifest."""
+    folder = Path(folder)
+    ranks = sorted(folder.glob("rank_*/" + MANIFEST))
+    if not ranks:
+        raise DemoDataError(f"{folder}: no rank_*/{MANIFEST} to merge")
+    parts = [json.loads(path.read_text()) for path in ranks]
+    world_size = parts[0]["config"].get("partition", {}).get("world_size")
+    found = sorted(part["config"].get("partition", {}).get("rank", -1) for part in parts)
+    if world_size is None or found != list(range(world_size)):
+        raise DemoDataError(f"{folder}: rank datasets {found} of a job over {world_size} ranks: wait for every rank, or rerun the missing ones")
+    base = {k: v for k, v in parts[0]["config"].items() if k != "partition"}
+    for path, part in zip(ranks, parts):
+        if part.get("format") != FORMAT or {k: v for k, v in part["config"].items() if k != "partition"} != base or part["tracker"] != parts[0]["tracker"]:
+            raise DemoDataError(f"{path.parent}: a rank dataset of another format, config or tracker")
+        problems = DemoDataset(path.parent).verify()
+        if problems:
+            raise DemoDataError(f"{path.parent}: damaged ({'; '.join(problems)}); rerun that rank to rewrite it")
+    by_rank = {part["config"]["partition"]["rank"]: (path.parent.name, part) for path, part in zip(ranks, parts)}
+    clips = [None] * sum(len(part["clips"]) for part in parts)
+    shards = []
+    for rank in range(world_size):
+        name, part = by_rank[rank]
+        clips[rank::world_size] = part["clips"]  # rank r tracked clips r, r + W, ... of the job's list
+        for shard in part["shards"]:
+            shards.append({**shard, "name": f"{name}/{shard['name']}", "index": len(shards)})
+    manifest = {"format": FORMAT, "config": {**base, "merged_ranks": world_size}, "tracker": parts[0]["tracker"], "clips": clips,
+                "shard_steps": parts[0]["shard_steps"], "shards": shards}  # fmt: skip
+    atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    return manifest

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from reaction.demos import DemoItem, DemoWriter
-from reaction.demos.dataset import REFERENCE_FRAME
+from reaction.demos.dataset import RANK_FOLDER, REFERENCE_FRAME
 from reaction.metrics.tracking import FAILURE_DISTANCE_M, SUCCESS_BODIES
 from reaction.motion.clip import InteractionClip
 from tasks.tracking.sampling import SamplingResult, SamplingTracker, SamplingTrackerConfig
@@ -94,12 +94,22 @@ def generate_demos(
     threads: int | None = None,
     progress: Callable[[str, int], None] | None = None,
     stop_after_attempts: int | None = None,
+    rank: int = 0,
+    world_size: int = 1,
 ) -> DemoWriter:
     """Run every (clip, attempt) not yet in ``out`` and write what it keeps. ``progress(key, kept
     items)`` is called after each attempt; ``stop_after_attempts`` ends the job early, as a kill
-    would (for tests: the buffered items are not written)."""
+    would (for tests: the buffered items are not written).
+
+    Split over ``world_size`` processes, rank r tracks clips r, r + W, ... into
+    out/rank_00r/ (a dataset of its own, resumable like any); ``merge_ranks(out)`` joins them."""
     config.check()
+    if not 0 <= rank < world_size:
+        raise ValueError(f"rank {rank} is not one of the {world_size} ranks")
     job = {"job": dataclasses.asdict(config), "sampling": dataclasses.asdict(sampling), "fps": clips[0].fps if clips else 30.0}
+    if world_size > 1:
+        job["partition"] = {"rank": rank, "world_size": world_size}
+        clips, out = clips[rank::world_size], Path(out) / RANK_FOLDER.format(rank)
     writer = DemoWriter(out, job, tracker_identity(sampling), [clip.name for clip in clips], config.shard_steps)
     done = writer.attempts_done()
     tracker = SamplingTracker(sampling, threads=threads)
