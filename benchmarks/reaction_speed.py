@@ -126,7 +126,11 @@ def run_batched(args: ReactionSpeedArgs) -> dict:
             sim.step(targets)
         _sync(sim)
         bare_rate = pairs * args.steps / (time.perf_counter() - start)
-        results[str(pairs)] = {"reaction_pair_steps_per_s": react_rate, "bare_sim_pair_steps_per_s": bare_rate, "share_of_bare": react_rate / bare_rate}
+        results[str(pairs)] = {
+            "reaction_pair_steps_per_s": react_rate,
+            "bare_sim_pair_steps_per_s": bare_rate,
+            "share_of_bare": react_rate / bare_rate,
+        }
         del env, sim
     card = torch.cuda.get_device_name() if args.device.startswith("cuda") else _cpu_name()
     return {"device": args.device, "card": card, "per_pairs": results, "target_share_of_bare": 0.8}

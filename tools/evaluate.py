@@ -1,0 +1,168 @@
+"""`physreaction train motion-encoder | eval reactor | report`: the reaction evaluation."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from reaction.io.files import atomic_write_text
+from tools import checks
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+PACKAGED_ENCODER = ASSETS / "eval" / "motion_encoder.pt"
+
+
+@dataclass
+class TrainMotionEncoderArgs:
+    """Fit the motion feature encoder behind FVD and diversity on the training clips' recorded
+    reactions (2-s windows, both role assignments), and write it frozen."""
+
+    motions: tuple[Path, ...] = ()
+    builtin: bool = False
+    out: Path = PACKAGED_ENCODER
+    steps: int = 2000
+    seed: int = 0
+
+    def check(self) -> None:
+        checks.at_least("--steps", self.steps, 1)
+        if not self.motions and not self.builtin:
+            raise ValueError("nothing to train on: give --motions or --builtin")
+
+
+def run_train_motion_encoder(args: TrainMotionEncoderArgs) -> int:
+    import numpy as np
+
+    from reaction.metrics.features import encoder_version, reaction_windows, save_motion_encoder, train_motion_encoder
+    from tasks.tracking.clips import load_clips
+
+    clips = load_clips(args.motions, args.builtin)
+    windows = np.concatenate([reaction_windows(c.body_pos_w, c.body_quat_w, actor) for c in clips for actor in (0, 1)])
+    if len(windows) < 2:
+        raise ValueError(f"{len(windows)} windows of 2 s in these clips: too few to fit an encoder")
+    encoder, loss = train_motion_encoder(windows, args.steps, args.seed)
+    save_motion_encoder(encoder, args.out, [c.name for c in clips])
+    print(f"wrote {args.out}: encoder {encoder_version(encoder)}, {len(windows)} windows, reconstruction loss {loss:.4f}")
+    return 0
+
+
+@dataclass
+class EvalReactorArgs:
+    """Score a method's reactions to the clips' actors: FVD, diversity, GD, IV, ID, falls, MPJPE,
+    jitter, speed (JSON). The method is the reactor checkpoint (--reactor, simulated online on the
+    CPU), rollouts another method wrote (--rollouts), or the recorded clips themselves (--real)."""
+
+    motions: tuple[Path, ...] = ()
+    builtin: bool = False
+    reactor: Path | None = None
+    rollouts: Path | None = None
+    """a folder of <clip>_reaction.npz rollouts (e.g. `physreaction react --out`)"""
+    real: bool = False
+    name: str | None = None
+    """the method's name in the table (default: from the source)"""
+    encoder: Path = PACKAGED_ENCODER
+    json: Path = Path("outputs/eval_reactor.json")
+    actor_index: int = 0
+
+    def check(self) -> None:
+        if not self.motions and not self.builtin:
+            raise ValueError("nothing to evaluate on: give --motions or --builtin")
+        if sum((self.reactor is not None, self.rollouts is not None, self.real)) != 1:
+            raise ValueError("give exactly one of --reactor, --rollouts and --real")
+        checks.existing_file("--reactor", self.reactor)
+        if not self.encoder.is_file():
+            raise FileNotFoundError(f"--encoder {self.encoder}: no such file (`physreaction train motion-encoder` writes one)")
+
+
+def run_eval_reactor(args: EvalReactorArgs) -> int:
+    import time
+
+    from reaction.metrics.features import load_motion_encoder
+    from reaction.motion.clip import InteractionClip
+    from tasks.reaction.evaluation import score_rollouts
+    from tasks.tracking.clips import load_clips
+
+    clips = load_clips(args.motions, args.builtin)
+    encoder, version = load_motion_encoder(args.encoder)
+    speed = None
+    if args.real:
+        rollouts, name = clips, args.name or "real"
+    elif args.rollouts is not None:
+        paths = [args.rollouts / f"{clip.name}_reaction.npz" for clip in clips]
+        missing = [str(p) for p in paths if not p.is_file()]
+        if missing:
+            raise FileNotFoundError(f"no rollouts for: {', '.join(missing)}")
+        rollouts, name = [InteractionClip.load(p) for p in paths], args.name or args.rollouts.name
+    else:
+        from tasks.reaction.session import ReactorSession, react_clip
+
+        session = ReactorSession.from_checkpoint(args.reactor, actor_index=args.actor_index)
+        rollouts, steps, start = [], 0, time.perf_counter()
+        try:
+            for clip in clips:
+                rollouts.append(react_clip(session, clip).clip)
+                steps += clip.num_frames - 1
+        finally:
+            session.close()
+        speed = {"fps": steps / (time.perf_counter() - start), "device": "cpu, one pair (MuJoCo C backend)"}
+        name = args.name or f"reactor ({args.reactor})"
+    result = score_rollouts(name, rollouts, clips, encoder, version, args.actor_index, speed)
+    result["clips_evaluated"] = [clip.name for clip in clips]
+    atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result["summary"], indent=2))
+    print(f"wrote {args.json} (encoder {version})")
+    return 0
+
+
+@dataclass
+class ReportArgs:
+    """The paper's table (Markdown) and a bar chart per metric from `eval reactor` JSONs."""
+
+    runs: Annotated[tuple[Path, ...], tyro.conf.Positional]
+    out: Path = Path("outputs/report")
+
+    def check(self) -> None:
+        if not self.runs:
+            raise ValueError("give at least one `eval reactor` JSON")
+        for path in self.runs:
+            checks.existing_file("run", path)
+
+
+def run_report(args: ReportArgs) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tasks.reaction.evaluation import REPORT_COLUMNS, report_table
+
+    results = []
+    for path in args.runs:
+        try:
+            result = json.loads(path.read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path}: not an `eval reactor` result (not JSON: {error})") from None
+        if not isinstance(result, dict) or not all(key in result for key in ("summary", "method", "encoder")):
+            raise ValueError(f"{path}: not an `eval reactor` result (it needs summary, method and encoder)")
+        results.append(result)
+    args.out.mkdir(parents=True, exist_ok=True)
+    table = report_table(results)
+    atomic_write_text(args.out / "table.md", table)
+    columns = [(key, title) for key, title, _ in REPORT_COLUMNS if any(r["summary"].get(key) is not None for r in results)]
+    figure, axes = plt.subplots(1, len(columns), figsize=(2.6 * len(columns), 3.2), squeeze=False)
+    names = [r["method"] for r in results]
+    for axis, (key, title) in zip(axes[0], columns):
+        axis.bar(
+            range(len(results)), [r["summary"].get(key) or 0.0 for r in results], color=[f"C{i}" for i in range(len(results))]
+        )
+        axis.set_title(title, fontsize=9)
+        axis.set_xticks(range(len(results)), names, rotation=60, ha="right", fontsize=7)
+    figure.tight_layout()
+    figure.savefig(args.out / "metrics.png", dpi=120)
+    plt.close(figure)
+    print(table)
+    print(f"wrote {args.out / 'table.md'} and {args.out / 'metrics.png'}")
+    return 0
