@@ -24,18 +24,22 @@ from reaction.math.rotations import heading_quat
 
 WINDOW_FRAMES = 60
 """2 s at 30 fps"""
+FRAME_STRIDE = 3
+"""the encoder reads every third frame of a window (10 Hz): the motion's shape, at a tenth of the weights"""
 FRAME_FEATURES = 3 * sk.NUM_BODIES + 3
+WINDOW_FEATURES = (WINDOW_FRAMES // FRAME_STRIDE) * FRAME_FEATURES
 ENCODER_VERSION = "motion-ae-1"
 
 
 def reaction_windows(body_pos_w: np.ndarray, body_quat_w: np.ndarray, actor_index: int = 0, stride: int = 30) -> np.ndarray:
-    """(N, WINDOW_FRAMES * FRAME_FEATURES) windows of a two-person motion (2, T, 24, 3) / (2, T, 24, 4):
-    the reactor's bodies and the actor's pelvis in the actor's ground frame at each window's start."""
+    """(N, WINDOW_FEATURES) windows of a two-person motion (2, T, 24, 3) / (2, T, 24, 4): the
+    reactor's bodies and the actor's pelvis at every FRAME_STRIDE-th frame, in the actor's ground
+    frame at each window's start."""
     actor, reactor = actor_index, 1 - actor_index
     frames = body_pos_w.shape[1]
     windows = []
     for start in range(0, frames - WINDOW_FRAMES + 1, stride):  # over time
-        span = slice(start, start + WINDOW_FRAMES)
+        span = slice(start, start + WINDOW_FRAMES, FRAME_STRIDE)
         origin = torch.as_tensor(body_pos_w[actor, start, 0], dtype=torch.float64)
         origin[2] = 0.0
         heading = heading_quat(torch.as_tensor(body_quat_w[actor, start, 0], dtype=torch.float64))
@@ -44,15 +48,15 @@ def reaction_windows(body_pos_w: np.ndarray, body_quat_w: np.ndarray, actor_inde
         )
         local = quat_apply_inverse(heading.expand(*points.shape[:-1], 4), points - origin)
         windows.append(local.reshape(-1).numpy())
-    return np.stack(windows).astype(np.float32) if windows else np.zeros((0, WINDOW_FRAMES * FRAME_FEATURES), np.float32)
+    return np.stack(windows).astype(np.float32) if windows else np.zeros((0, WINDOW_FEATURES), np.float32)
 
 
 class MotionEncoder(nn.Module):
-    """Autoencoder of reaction windows: (N, WINDOW_FRAMES * FRAME_FEATURES) -> features (N, latent)."""
+    """Autoencoder of reaction windows: (N, WINDOW_FEATURES) -> features (N, latent)."""
 
-    def __init__(self, latent: int = 64, hidden: int = 512):
+    def __init__(self, latent: int = 64, hidden: int = 256):
         super().__init__()
-        size = WINDOW_FRAMES * FRAME_FEATURES
+        size = WINDOW_FEATURES
         self.register_buffer("mean", torch.zeros(size))
         self.register_buffer("std", torch.ones(size))
         self.encoder = nn.Sequential(

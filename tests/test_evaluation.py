@@ -1,0 +1,46 @@
+"""The evaluation commands: an encoder is fitted and named, the real clips score FVD 0 against
+themselves, a reactor is scored through the same path, and the report renders from JSONs alone."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tools.cli import main
+
+
+@pytest.fixture(scope="module")
+def encoder(tmp_path_factory):
+    path = tmp_path_factory.mktemp("encoder") / "encoder.pt"
+    assert main(["train", "motion-encoder", "--builtin", "--steps", "50", "--out", str(path)]) == 0
+    return path
+
+
+def test_the_real_clips_score_fvd_zero_and_the_result_names_its_encoder(encoder, tmp_path):
+    from reaction.metrics.features import load_motion_encoder
+
+    out = tmp_path / "real.json"
+    assert main(["eval", "reactor", "--real", "--builtin", "--encoder", str(encoder), "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["method"] == "real" and result["encoder"] == load_motion_encoder(encoder)[1]
+    summary = result["summary"]
+    assert summary["fvd"] == pytest.approx(0.0, abs=1e-3) and summary["diversity"] > 0
+    assert summary["mpjpe_mm"] == 0.0 and set(result["clips"]) == {"approach_handshake", "high_five", "wave_and_wave_back", "push_and_step_back"}
+
+
+def test_the_report_renders_the_table_and_plots_from_fixture_jsons(tmp_path):
+    runs = []
+    for method, fvd, gd in (("real", 0.0, 3.0), ("ours", 1.5, 0.4), ("kinematic", 4.0, 25.0)):
+        summary = {"fvd": fvd, "diversity": 10.0, "diversity_pairs": 300, "gd_mm": gd, "iv_cm3": 0.1, "id_mm": 2.0, "fall_rate": 0.0,
+                   "mpjpe_mm": 80.0, "jerk_m_per_s3": 100.0, "fps": None}  # fmt: skip
+        path = tmp_path / f"{method}.json"
+        path.write_text(json.dumps({"method": method, "encoder": "motion-ae-1:test", "summary": summary}))
+        runs.append(str(path))
+    assert main(["report", *runs, "--out", str(tmp_path / "report")]) == 0
+    table = (tmp_path / "report" / "table.md").read_text()
+    assert "| ours | 1.50 |" in table and "| kinematic | 4.00 |" in table and "motion-ae-1:test" in table
+    assert (tmp_path / "report" / "metrics.png").stat().st_size > 5000
+    (tmp_path / "broken.json").write_text('{"method": "x"}')
+    assert main(["report", str(tmp_path / "broken.json"), "--out", str(tmp_path / "broken_report")]) == 1
+    assert not (tmp_path / "broken_report").exists()
