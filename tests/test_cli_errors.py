@@ -127,11 +127,24 @@ BAD_INPUTS = [
     ("react", "--builtin --reactor {random} --steps 0", "--steps"),
     ("react", "--builtin --reactor {random} --device cuda", "no CUDA"),
     ("react", "--actor {truncated} --reactor {random}", "not a readable"),
+    ("eval reactor", "--real", "nothing to evaluate"),
+    ("eval reactor", "--builtin", "exactly one"),
+    ("eval reactor", "--builtin --real --reactor {random}", "exactly one"),
+    ("eval reactor", "--builtin --reactor {missing}", "no such file"),
+    ("eval reactor", "--builtin --kinematic {random}", "not a readable kinematic baseline"),
+    ("eval reactor", "--builtin --real --encoder {missing}", "no such file"),
+    ("eval reactor", "--builtin --real --encoder {random}", "not a motion encoder"),
+    ("train motion-encoder", "", "nothing to train on"),
+    ("train motion-encoder", "--builtin --steps 0", "--steps"),
+    ("train kinematic-baseline", "--motions {truncated}", "not a readable clip"),
+    ("report", "", "at least one"),
+    ("report", "{missing}", "no such file"),
+    ("report", "{text}", "not an `eval reactor` result"),
     ("plot training", "{missing}", "no such scalars file"),
     ("plot training", "{empty_run}", "no episode"),
 ]
 OUTPUT_OPTION = {"data convert": "--out", "data info": None, "export usd": "--out", "render": "--out", "eval tracker": "--out",
-                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None, "demos merge": None, "train reactor": "--out", "react": "--out",
+                 "train tracker": "--out", "bench sim": "--out", "bench motion": "--out", "track": "--out", "demo": "--out", "demos generate": "--out", "demos info": None, "demos merge": None, "train reactor": "--out", "react": "--out", "eval reactor": "--json", "train motion-encoder": "--out", "train kinematic-baseline": "--out", "report": "--out",
                  "plot training": "--out"}  # fmt: skip
 
 

@@ -44,3 +44,22 @@ def test_the_report_renders_the_table_and_plots_from_fixture_jsons(tmp_path):
     (tmp_path / "broken.json").write_text('{"method": "x"}')
     assert main(["report", str(tmp_path / "broken.json"), "--out", str(tmp_path / "broken_report")]) == 1
     assert not (tmp_path / "broken_report").exists()
+
+
+def test_the_kinematic_baseline_predicts_online_and_is_scored_like_any_method(encoder, tmp_path):
+    import numpy as np
+
+    from reaction.motion.procedural import high_five
+    from tasks.reaction.baselines import load_kinematic_baseline, predict_reaction
+
+    model_path = tmp_path / "kinematic.pt"
+    assert main(["train", "kinematic-baseline", "--builtin", "--steps", "20", "--out", str(model_path)]) == 0
+    clip = high_five()
+    prediction = predict_reaction(load_kinematic_baseline(model_path), clip)
+    assert prediction.num_frames == clip.num_frames
+    np.testing.assert_allclose(prediction.body_pos_w[0], clip.body_pos_w[0], atol=1e-5)  # the actor is the recording
+    np.testing.assert_allclose(prediction.body_pos_w[1, 0], clip.body_pos_w[1, 0], atol=1e-4)  # the reactor starts from it
+    assert np.isfinite(prediction.body_pos_w).all() and not np.allclose(prediction.body_pos_w[1, -1], clip.body_pos_w[1, -1], atol=1e-3)
+    out = tmp_path / "kinematic.json"
+    assert main(["eval", "reactor", "--kinematic", str(model_path), "--builtin", "--encoder", str(encoder), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["summary"]["fps"] > 0

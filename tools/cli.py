@@ -37,6 +37,7 @@ COMMANDS: tuple[Command, ...] = (
     Command(("eval", "tracker"), "tools.tracker", "EvalTrackerArgs", "run_eval_tracker", "track every clip to its end; success, G-MPJPE, MPJPE, acc/vel errors (JSON)"),
     Command(("eval", "reactor"), "tools.evaluate", "EvalReactorArgs", "run_eval_reactor", "score a method's reactions: FVD, diversity, GD, IV, ID, falls, MPJPE, jitter, speed (JSON)"),
     Command(("train", "motion-encoder"), "tools.evaluate", "TrainMotionEncoderArgs", "run_train_motion_encoder", "fit the frozen motion feature encoder behind FVD and diversity"),
+    Command(("train", "kinematic-baseline"), "tools.evaluate", "TrainKinematicBaselineArgs", "run_train_kinematic_baseline", "fit the kinematic reaction predictor (transformer, no physics) the evaluation compares against"),
     Command(("report",), "tools.evaluate", "ReportArgs", "run_report", "the paper's table (Markdown) and bar charts from eval reactor JSONs"),
     Command(("plot", "training"), "tools.curve", "PlotTrainingArgs", "run_plot_training", "a training run's reward, episode length and steps/s: PNG + JSON summary"),
     Command(("export", "reactor"), "tools.export", "ExportReactorArgs", "run_export_reactor", "the reactor policy as ONNX (s_sim -> PD targets), checked against Torch"),

@@ -50,6 +50,35 @@ def run_train_motion_encoder(args: TrainMotionEncoderArgs) -> int:
 
 
 @dataclass
+class TrainKinematicBaselineArgs:
+    """Fit the kinematic baseline (a transformer from both humans' last second and the actor's
+    next frame to the reactor's next pose, no physics) on the training clips' recorded reactions."""
+
+    motions: tuple[Path, ...] = ()
+    builtin: bool = False
+    out: Path = ASSETS / "eval" / "kinematic_baseline.pt"
+    steps: int = 2000
+    seed: int = 0
+
+    def check(self) -> None:
+        checks.at_least("--steps", self.steps, 1)
+        if not self.motions and not self.builtin:
+            raise ValueError("nothing to train on: give --motions or --builtin")
+
+
+def run_train_kinematic_baseline(args: TrainKinematicBaselineArgs) -> int:
+    from tasks.reaction.baselines import KinematicBaselineConfig, save_kinematic_baseline, train_kinematic_baseline
+    from tasks.tracking.clips import load_clips
+
+    clips = load_clips(args.motions, args.builtin)
+    config = KinematicBaselineConfig(steps=args.steps, seed=args.seed)
+    model, loss = train_kinematic_baseline(clips, config)
+    save_kinematic_baseline(model, config, args.out, [c.name for c in clips])
+    print(f"wrote {args.out}: trained on {len(clips)} clips, final loss {loss:.4f} (standardised units)")
+    return 0
+
+
+@dataclass
 class EvalReactorArgs:
     """Score a method's reactions to the clips' actors: FVD, diversity, GD, IV, ID, falls, MPJPE,
     jitter, speed (JSON). The method is the reactor checkpoint (--reactor, simulated online on the
@@ -61,6 +90,8 @@ class EvalReactorArgs:
     rollouts: Path | None = None
     """a folder of <clip>_reaction.npz rollouts (e.g. `physreaction react --out`)"""
     real: bool = False
+    kinematic: Path | None = None
+    """a kinematic baseline checkpoint (`physreaction train kinematic-baseline`): predicted, not simulated"""
     name: str | None = None
     """the method's name in the table (default: from the source)"""
     encoder: Path = PACKAGED_ENCODER
@@ -70,9 +101,10 @@ class EvalReactorArgs:
     def check(self) -> None:
         if not self.motions and not self.builtin:
             raise ValueError("nothing to evaluate on: give --motions or --builtin")
-        if sum((self.reactor is not None, self.rollouts is not None, self.real)) != 1:
-            raise ValueError("give exactly one of --reactor, --rollouts and --real")
+        if sum((self.reactor is not None, self.rollouts is not None, self.real, self.kinematic is not None)) != 1:
+            raise ValueError("give exactly one of --reactor, --kinematic, --rollouts and --real")
         checks.existing_file("--reactor", self.reactor)
+        checks.existing_file("--kinematic", self.kinematic)
         if not self.encoder.is_file():
             raise FileNotFoundError(f"--encoder {self.encoder}: no such file (`physreaction train motion-encoder` writes one)")
 
@@ -90,6 +122,14 @@ def run_eval_reactor(args: EvalReactorArgs) -> int:
     speed = None
     if args.real:
         rollouts, name = clips, args.name or "real"
+    elif args.kinematic is not None:
+        from tasks.reaction.baselines import load_kinematic_baseline, predict_reaction
+
+        model = load_kinematic_baseline(args.kinematic)
+        start = time.perf_counter()
+        rollouts = [predict_reaction(model, clip, args.actor_index) for clip in clips]
+        speed = {"fps": sum(c.num_frames - 1 for c in clips) / (time.perf_counter() - start), "device": "cpu"}
+        name = args.name or "kinematic baseline"
     elif args.rollouts is not None:
         paths = [args.rollouts / f"{clip.name}_reaction.npz" for clip in clips]
         missing = [str(p) for p in paths if not p.is_file()]

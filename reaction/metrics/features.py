@@ -112,7 +112,10 @@ def save_motion_encoder(encoder: MotionEncoder, path: str | Path, trained_on: li
 
 
 def load_motion_encoder(path: str | Path) -> tuple[MotionEncoder, str]:
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # truncated or foreign files raise several kinds
+        raise ValueError(f"{path}: not a motion encoder (unreadable: {type(error).__name__})") from None
     if not isinstance(payload, dict) or payload.get("format") != ENCODER_VERSION:
         raise ValueError(f"{path}: not a motion encoder of version {ENCODER_VERSION}")
     encoder = MotionEncoder(payload["latent"])
