@@ -97,3 +97,14 @@ def test_cli_data_builtin_info_export_render(tmp_path, capsys):
     assert main(["render", str(clip_file), "--out", str(tmp_path / "w.png"), "--width", "400", "--height", "300"]) == 0
     assert Image.open(tmp_path / "w.png").size == (400, 300)
     assert main(["no-such-command"]) == 2
+
+
+def test_demo_reacts_with_the_packaged_reactor(tmp_path):
+    from tools.demo import REACTOR
+
+    if not REACTOR.is_file():
+        pytest.skip("the package holds no reactor")
+    assert main(["demo", "--interaction", "high_five", "--out", str(tmp_path / "demo")]) == 0
+    metrics = json.loads((tmp_path / "demo" / "metrics.json").read_text())
+    assert metrics["mode"] == "reaction" and metrics["reaction"]["steps"] == metrics["frames"] - 1
+    assert (tmp_path / "demo" / "high_five.usd").is_file() and (tmp_path / "demo" / "high_five_reaction.npz").is_file()
