@@ -191,3 +191,34 @@ def test_two_ranks_in_two_processes_merge_into_the_one_process_dataset(tmp_path,
         assert all(np.array_equal(arrays[name], merged_items[key][name]) for name in arrays), key
     (out / "rank_001" / "manifest.json").unlink()
     assert main(["demos", "merge", str(out)]) == 1  # a missing rank is refused
+
+
+def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shards(tmp_path, short_clips):
+    from pathlib import Path
+
+    from tasks.tracking.demos import DemoJobConfig
+    from tasks.tracking.rl_demos import generate_demos_rl
+
+    checkpoint = Path(__file__).resolve().parents[1] / "assets" / "tracker" / "in_progress" / "tracker.pt"
+    config = DemoJobConfig(attempts=2, min_window_s=0.1, margin_s=0.0, shard_steps=20)
+
+    def run(out, **kwargs):
+        return generate_demos_rl(short_clips, out, config, checkpoint, "cpu", num_worlds=3, **kwargs)
+
+    run(tmp_path / "whole")
+    dataset = DemoDataset(tmp_path / "whole")
+    assert dataset.manifest["tracker"].startswith("rl:") and dataset.verify() == []
+    records = list(dataset.items())
+    assert {(r["clip"], r["attempt"]) for r, _ in records} <= {(c.name, a) for c in short_clips for a in (0, 1)} and records
+    # Attempts of one clip differ by the exploration noise.
+    by_attempt = {(r["clip"], r["attempt"]): a for r, a in records}
+    clip = short_clips[0].name
+    if (clip, 0) in by_attempt and (clip, 1) in by_attempt:
+        assert not np.array_equal(by_attempt[(clip, 0)]["pd_targets"], by_attempt[(clip, 1)]["pd_targets"])
+    run(tmp_path / "killed", stop_after_chunks=1)  # 4 attempts in chunks of 3: killed after the first
+    run(tmp_path / "killed")
+    assert _checksums(tmp_path / "killed") == _checksums(tmp_path / "whole")
+    with pytest.raises(ValueError, match="not a readable tracker checkpoint"):
+        (tmp_path / "random.pt").write_bytes(b"\x00" * 100)
+        generate_demos_rl(short_clips, tmp_path / "bad", config, tmp_path / "random.pt")
+    assert not (tmp_path / "bad").exists()

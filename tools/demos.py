@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 import tyro
 
@@ -24,8 +24,14 @@ class DemosGenerateArgs:
     """canonical two-person clip files or folders"""
     builtin: bool = False
     """also the built-in interactions"""
-    tracker: Literal["sampling"] = "sampling"
-    """sampling: the sampling-based tracker (the RL tracker is not wired in yet: issue 20)"""
+    tracker: str = "sampling"
+    """sampling: the sampling-based tracker (CPU); or an RL tracker checkpoint (tracker.pt), batched over --num-worlds"""
+    device: str = "cpu"
+    """the RL tracker's device (the sampling tracker runs on the CPU)"""
+    num_worlds: int = 64
+    """the RL tracker's (clip, attempt) pairs simulated at once"""
+    action_noise: float = 1.0
+    """the RL tracker's exploration: actions are mean + action_noise * its std * N(0, 1)"""
     out: Path = Path("outputs/demos")
     """dataset folder (manifest.json and shards)"""
     samples: int = 128
@@ -42,6 +48,12 @@ class DemosGenerateArgs:
 
     def check(self) -> None:
         checks.at_least("--samples", self.samples, 1)
+        checks.at_least("--num-worlds", self.num_worlds, 1)
+        if self.action_noise < 0:
+            raise ValueError(f"--action-noise must be non-negative, got {self.action_noise:g}")
+        if self.tracker != "sampling":
+            checks.existing_file("--tracker", Path(self.tracker))
+        checks.usable_device("--device", self.device)
         checks.at_least("--threads", self.threads, 1)
         self.job.check()
         rank, world_size = self.partition()
@@ -80,7 +92,13 @@ def run_demos_generate(args: DemosGenerateArgs) -> int:
             bar.update(1)
 
         rank, world_size = args.partition()
-        writer = generate_demos(clips, args.out, args.job, sampling, threads=args.threads, progress=progress, rank=rank, world_size=world_size)
+        if args.tracker == "sampling":
+            writer = generate_demos(clips, args.out, args.job, sampling, threads=args.threads, progress=progress, rank=rank, world_size=world_size)
+        else:
+            from tasks.tracking.rl_demos import generate_demos_rl
+
+            writer = generate_demos_rl(clips, args.out, args.job, Path(args.tracker), args.device, args.num_worlds, args.action_noise,
+                                       progress=progress, rank=rank, world_size=world_size)  # fmt: skip
     if writer.dropped:
         print(f"rewrote damaged shards: {', '.join(writer.dropped)}")
     if world_size > 1:

@@ -1,0 +1,129 @@
+"""Demonstrations from the RL tracker: many (clip, attempt) pairs at once, one per world.
+
+The (clip, attempt) pairs of the job, in a fixed order, are cut into chunks of ``num_worlds``;
+a chunk runs in one batched rollout of the tracker from every clip's first frame (the last chunk
+fills its spare worlds with repeats whose results are dropped). Attempts differ by the policy's
+exploration: each action is the actor's mean plus ``action_noise`` times its learned std times a
+Gaussian draw, from a generator seeded by the job seed and the chunk, so a chunk rerun after a
+kill reproduces itself and its shards. The initial state is the clip's first reference frame,
+not perturbed. What is kept follows ``kept_window`` as for the sampling tracker, and every
+kept item records the simulated states before each step and the PD targets applied at it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reaction.demos import DemoItem, DemoWriter
+from reaction.demos.dataset import RANK_FOLDER, REFERENCE_FRAME
+from reaction.metrics.tracking import SUCCESS_BODIES
+from reaction.motion.clip import InteractionClip
+from tasks.tracking.demos import DemoJobConfig, kept_window
+from tasks.tracking.policy import load_tracker, read_checkpoint
+
+RECORDED = ("root_pos_w", "root_quat_w", "root_lin_vel_w", "root_ang_vel_w", "joint_angles", "joint_velocities", "pd_targets")
+
+
+def rl_tracker_identity(checkpoint: Path) -> str:
+    return f"rl:{hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()[:16]}"
+
+
+def generate_demos_rl(
+    clips: list[InteractionClip],
+    out: Path,
+    config: DemoJobConfig,
+    checkpoint: Path,
+    device: str = "cpu",
+    num_worlds: int = 64,
+    action_noise: float = 1.0,
+    progress: Callable[[str, int], None] | None = None,
+    stop_after_chunks: int | None = None,
+    rank: int = 0,
+    world_size: int = 1,
+) -> DemoWriter:
+    """Track every (clip, attempt) not yet in ``out`` with the RL tracker and write what it keeps
+    (arguments as ``generate_demos``; ``stop_after_chunks`` ends early as a kill would)."""
+    config.check()
+    if num_worlds < 1 or action_noise < 0:
+        raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
+    saved = read_checkpoint(checkpoint)  # refuses a file of another format with a clear error
+    job = {"job": dataclasses.asdict(config), "tracker_source": "rl", "action_noise": action_noise, "num_worlds": num_worlds,
+           "fps": clips[0].fps if clips else 30.0}  # fmt: skip
+    if world_size > 1:
+        job["partition"] = {"rank": rank, "world_size": world_size}
+        clips, out = clips[rank::world_size], Path(out) / RANK_FOLDER.format(rank)
+    writer = DemoWriter(out, job, rl_tracker_identity(checkpoint), [clip.name for clip in clips], config.shard_steps)
+    done = writer.attempts_done()
+    attempts = [(c, a) for c in range(len(clips)) for a in range(config.attempts)]
+    chunks = [attempts[i : i + num_worlds] for i in range(0, len(attempts), num_worlds)]
+    todo = [(i, chunk) for i, chunk in enumerate(chunks) if not all(f"{clips[c].name}#{a}" in done for c, a in chunk)]
+    if not todo:
+        writer.close()
+        return writer
+    worlds = min(num_worlds, len(attempts))
+    loaded = load_tracker(checkpoint, clips, worlds, device, random_start=False, hard_motion_sampling=False)
+    env, vec_env, actor = loaded.env, loaded.vec_env, loaded.actor
+    std_key = next(k for k in saved["actor_state_dict"] if k.startswith("distribution.") and "std" in k)
+    std = saved["actor_state_dict"][std_key].float().to(env.device)
+    std = std.exp() if "log_std" in std_key else std
+    for ran, (chunk_index, chunk) in enumerate(todo):
+        if stop_after_chunks is not None and ran == stop_after_chunks:
+            return writer
+        recorded = _run_chunk(env, vec_env, actor, std, clips, chunk, worlds, action_noise, config.seed * 1_000_003 + chunk_index)
+        for world, (c, a) in enumerate(chunk):  # in the job's order
+            key = f"{clips[c].name}#{a}"
+            if key in done:
+                continue
+            items = _kept_items(clips[c], a, {k: v[:, world] for k, v in recorded.items()}, config)
+            writer.add_attempt(key, items)
+            if progress is not None:
+                progress(key, len(items))
+    writer.close()
+    return writer
+
+
+@torch.inference_mode()
+def _run_chunk(env, vec_env, actor, std, clips, chunk, worlds, action_noise, seed) -> dict[str, np.ndarray]:
+    """Arrays (T, W, ...) of one chunk's batched rollout; states before each step, the PD targets
+    applied at it, and the per-frame distance to the reference (T + 1, W, 2)."""
+    device = env.device
+    clip_ids = [c for c, _ in chunk] + [chunk[-1][0]] * (worlds - len(chunk))
+    steps = max(clips[c].num_frames for c in clip_ids) - 1
+    generator = torch.Generator(device=device).manual_seed(seed)
+    obs = env.start_clips(torch.as_tensor(clip_ids, device=device))
+    sim = env.sim
+    buffers = {name: [] for name in RECORDED}
+    distance = [torch.zeros(worlds, 2, device=device)]
+    for _ in range(steps):  # over time
+        state = {"root_pos_w": sim.root_pos_w, "root_quat_w": sim.root_quat_w, "root_lin_vel_w": sim.body_lin_vel_w[:, :, 0],
+                 "root_ang_vel_w": sim.body_ang_vel_w[:, :, 0], "joint_angles": sim.joint_angles, "joint_velocities": sim.joint_velocities}  # fmt: skip
+        for name, value in state.items():
+            buffers[name].append(value.clone())
+        mean = actor(vec_env.flatten_observations(obs)).view(worlds, 2, -1)
+        noise = torch.randn(mean.shape, generator=generator, device=device)
+        obs, *_ = env.step(mean + action_noise * std * noise, auto_reset=False)
+        buffers["pd_targets"].append(sim.pd_target.clone())
+        error = (sim.body_pos_w - env.reference(0).body_pos_w)[:, :, SUCCESS_BODIES].norm(dim=-1).mean(-1)
+        distance.append(error)
+    arrays = {name: torch.stack(values).cpu().numpy() for name, values in buffers.items()}
+    arrays["distance"] = torch.stack(distance).cpu().numpy()
+    return arrays
+
+
+def _kept_items(clip: InteractionClip, attempt: int, arrays: dict[str, np.ndarray], config: DemoJobConfig) -> list[DemoItem]:
+    frames = clip.num_frames
+    window = kept_window(arrays["distance"][:frames], clip.fps, config)
+    if window is None:
+        return []
+    start, end = window
+    distance = arrays["distance"][start:end]
+    steps = {name: np.ascontiguousarray(arrays[name][start:end], dtype=np.float32) for name in RECORDED}
+    steps[REFERENCE_FRAME] = np.arange(start, end, dtype=np.int32)
+    quality = {"mean_distance_m": float(distance.mean()), "max_distance_m": float(distance.max()), "full_clip": end == frames - 1}
+    return [DemoItem(clip.name, attempt, start, steps, quality)]
