@@ -52,6 +52,8 @@ class ReactorAblationsArgs:
     distill_steps: int = 300
     forecast_steps: int = 50
     """K of the forecasting ablations (the paper's 50); items shorter than K + 1 steps cannot take part"""
+    forecast_policy_steps: int | None = None
+    """policy steps of the forecasting ablations (each chains the policy K times; default: --policy-steps)"""
     batch_size: int = 1024
     threads: int = 1
     ablations: tuple[str, ...] = field(default_factory=lambda: tuple(ABLATIONS))
@@ -93,6 +95,8 @@ def run(args: ReactorAblationsArgs) -> dict:
         base = _config(args, args.out / "main", 0)
         for name in args.ablations:
             config = dataclasses.replace(_ablated(base, ABLATIONS[name], args.forecast_steps), out=args.out / name)
+            if name.startswith("forecast") and args.forecast_policy_steps is not None:
+                config = dataclasses.replace(config, policy=dataclasses.replace(config.policy, steps=args.forecast_policy_steps))
             config.out.mkdir(parents=True, exist_ok=True)
             for stage in ("vae", "fdm"):  # reused when this ablation leaves them as they are (checked on load)
                 if (main.out / f"{stage}.pt").is_file() and not (config.out / f"{stage}.pt").exists():
