@@ -136,17 +136,22 @@ def run_demos_info(args: DemosInfoArgs) -> int:
     per_clip: dict[str, dict] = {}
     for shard in dataset.shards:
         for item in shard["items"]:
-            entry = per_clip.setdefault(item["clip"], {"items": 0, "steps": 0, "attempts": set()})
+            entry = per_clip.setdefault(item["clip"], {"items": 0, "steps": 0, "attempts": set(), "error_sum": 0.0})
             entry["items"] += 1
             entry["steps"] += item["steps"]
             entry["attempts"].add(item["attempt"])
+            entry["error_sum"] += item["quality"].get("mean_distance_m", 0.0) * item["steps"]
+    attempts = dataset.manifest["config"].get("job", {}).get("attempts")
     summary = {
         "folder": str(args.folder),
         "tracker": dataset.manifest["tracker"],
         "shards": len(dataset.shards),
         "steps": dataset.steps,
         "hours": dataset.steps / fps / 3600.0,
-        "clips": {clip: {"items": e["items"], "attempts_kept": len(e["attempts"]), "seconds": e["steps"] / fps} for clip, e in sorted(per_clip.items())},
+        "clips": {clip: {"items": e["items"], "attempts_kept": len(e["attempts"]), "seconds": e["steps"] / fps,
+                         "mean_body_distance_mm": 1000.0 * e["error_sum"] / max(e["steps"], 1)} for clip, e in sorted(per_clip.items())},  # fmt: skip
+        "attempts_per_clip": attempts,
+        "kept_fraction": None if not attempts else sum(len(e["attempts"]) for e in per_clip.values()) / (attempts * len(dataset.manifest["clips"])),
         "clips_without_demos": sorted(set(dataset.manifest["clips"]) - set(per_clip)),
     }
     print(json.dumps(summary, indent=2))
