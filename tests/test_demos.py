@@ -222,3 +222,36 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
         (tmp_path / "random.pt").write_bytes(b"\x00" * 100)
         generate_demos_rl(short_clips, tmp_path / "bad", config, tmp_path / "random.pt")
     assert not (tmp_path / "bad").exists()
+
+
+def test_sigkill_at_five_points_then_rerun_gives_the_uninterrupted_dataset(tmp_path, short_clips):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from tasks.tracking.demos import DemoJobConfig, generate_demos
+    from tasks.tracking.sampling import SamplingTrackerConfig
+
+    clips = tmp_path / "clips"
+    for clip in short_clips:
+        clip.save(clips / f"{clip.name}.npz")
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "tools.cli", "demos", "generate", "--motions", str(clips), "--out", str(out), "--samples", "8", "--sampling.elites", "2",
+               "--threads", "1", "--job.attempts", "4", "--job.min-window-s", "0.1", "--job.margin-s", "0", "--job.shard-steps", "20"]  # fmt: skip
+    root = Path(__file__).resolve().parents[1]
+    delays = np.random.default_rng(7).uniform(3.0, 9.0, size=5)  # seconds after start: imports, set-up or generation
+    for delay in delays:
+        process = subprocess.Popen(command, cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        time.sleep(delay)
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    finished = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=600, check=False)
+    assert finished.returncode == 0, finished.stderr[-2000:]
+    config = DemoJobConfig(attempts=4, min_window_s=0.1, margin_s=0.0, shard_steps=20)
+    generate_demos(sorted(short_clips, key=lambda c: c.name), tmp_path / "whole", config, SamplingTrackerConfig(samples=8, elites=2), threads=1)
+    assert _checksums(out) == _checksums(tmp_path / "whole")
+    assert DemoDataset(out).verify() == []
