@@ -41,6 +41,8 @@ class ReactionEnv:
         self._start["root_quat_w"][..., 3] = 1.0
         self.nonfinite_resets = torch.zeros((), dtype=torch.long, device=sim.torch_device)
         self._targets = torch.zeros(W, 2, sk.NUM_DOFS, device=sim.torch_device)
+        self._lower = torch.tensor(sk.DOF_LOWER_RAD, dtype=torch.float32, device=sim.torch_device)
+        self._upper = torch.tensor(sk.DOF_UPPER_RAD, dtype=torch.float32, device=sim.torch_device)
 
     def reset(self, world_mask: torch.Tensor, actor: dict[str, torch.Tensor], reactor: dict[str, torch.Tensor]) -> None:
         """Reset the worlds where world_mask (W,) holds to the given states (W, ...) per human
@@ -72,7 +74,8 @@ class ReactionEnv:
         clean["root_quat_w"] = torch.where(
             finite_input[:, None], clean["root_quat_w"], torch.tensor([0.0, 0.0, 0.0, 1.0], device=self.sim.torch_device)
         )
-        reactor_targets = self.policy(self.observation(clean))
+        # Targets past a hinge's range only push it into its limit: they are held at the range.
+        reactor_targets = torch.maximum(torch.minimum(self.policy(self.observation(clean)), self._upper), self._lower)
         self._targets[:, self.actor] = clean["joint_angles"] if actor_pd_targets is None else actor_pd_targets
         self._targets[:, self.reactor] = reactor_targets
         self._targets.copy_(

@@ -13,6 +13,10 @@ import torch
 from torch import nn
 
 
+INPUT_CLIP = 5.0
+"""the policy's normalised inputs are clipped to +-this"""
+
+
 class Normalizer(nn.Module):
     """Per-feature standardisation with statistics fitted once (not a running estimate)."""
 
@@ -114,7 +118,9 @@ class ReactorPolicy(nn.Module):
         self.log_std = nn.Parameter(torch.full((actions,), math.log(init_std)))
 
     def normalized_mean(self, s_sim: torch.Tensor) -> torch.Tensor:
-        return self.net(self.input_normalizer(s_sim))
+        # Clipped, as rsl-rl clips observations: a feature that barely varied in the demos (its
+        # std near the floor) would otherwise reach thousands of units on a new motion.
+        return self.net(self.input_normalizer(s_sim).clamp(-INPUT_CLIP, INPUT_CLIP))
 
     def forward(self, s_sim: torch.Tensor) -> torch.Tensor:
         """The mean action (..., 69), rad: what the reactor applies when acting deterministically."""

@@ -29,6 +29,7 @@ from reaction.motion.clip import InteractionClip
 from reaction.sim.mujoco_rollout import _STATE_SPEC, MujocoRollout
 from reaction.sim.paired import SimConfig
 
+_LOWER, _UPPER = np.asarray(sk.DOF_LOWER_RAD, dtype=np.float64), np.asarray(sk.DOF_UPPER_RAD, dtype=np.float64)
 COORDINATE_SHAPES = {"root_pos_w": (3,), "root_quat_w": (4,), "joint_angles": (sk.NUM_DOFS,),
                      "root_lin_vel_w": (3,), "root_ang_vel_w": (3,), "joint_velocities": (sk.NUM_DOFS,)}  # fmt: skip
 """A human's kinematic state: root pose (m, xyzw), hinge angles (rad), root velocities in the world
@@ -156,7 +157,8 @@ class ReactorSession:
         s_sim = s_sim.float()[None]
         self.last_observation = s_sim[0]  # (432,): what the policy saw, for inspection and tests
         action = self.policy.sample(s_sim, self.generator) if self.stochastic else self.policy(s_sim)
-        reactor_targets = action[0].double().numpy()
+        # Targets past a hinge's range only push it into its limit: they are held at the range.
+        reactor_targets = np.clip(action[0].double().numpy(), _LOWER, _UPPER)
         if actor_pd_targets is None:
             actor_targets = actor_next["joint_angles"]
         else:
