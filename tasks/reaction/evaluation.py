@@ -40,7 +40,8 @@ def score_rollouts(method: str, rollouts: list[InteractionClip], references: lis
         per_clip[reference.name] = {
             "frames": frames, "gd_mm": gd, "gd_still_frames": still,
             "id_mm": float(1000.0 * depth.max()), "iv_cm3": float(1e6 * volume.mean()),
-            "reactor_fell": fell is not None, "mpjpe_mm": mpjpe_mm(pos[reactor], reference.body_pos_w[reactor, :frames]),
+            "reactor_fell": fell is not None, "standing_s": (frames if fell is None else fell) / rollout.fps,
+            "mpjpe_mm": mpjpe_mm(pos[reactor], reference.body_pos_w[reactor, :frames]),
             "jerk_m_per_s3": mean_jerk(pos[reactor], rollout.fps),
         }  # fmt: skip
         generated.append(reaction_windows(pos, quat, actor_index))
@@ -54,6 +55,7 @@ def score_rollouts(method: str, rollouts: list[InteractionClip], references: lis
         "diversity_pairs": DIVERSITY_PAIRS, "windows": len(generated_features),
         "gd_mm": float(np.mean([v["gd_mm"] for v in values])), "iv_cm3": float(np.mean([v["iv_cm3"] for v in values])),
         "id_mm": float(np.mean([v["id_mm"] for v in values])), "fall_rate": float(np.mean([v["reactor_fell"] for v in values])),
+        "standing_s": float(np.mean([v["standing_s"] for v in values])),
         "mpjpe_mm": float(np.mean([v["mpjpe_mm"] for v in values])), "jerk_m_per_s3": float(np.mean([v["jerk_m_per_s3"] for v in values])),
         "fps": None if speed is None else speed.get("fps"),
     }  # fmt: skip
@@ -61,7 +63,7 @@ def score_rollouts(method: str, rollouts: list[InteractionClip], references: lis
 
 
 REPORT_COLUMNS = (("fvd", "FVD", "{:.2f}"), ("diversity", "Div", "{:.2f}"), ("gd_mm", "GD (mm)", "{:.1f}"), ("iv_cm3", "IV (cm^3)", "{:.2f}"),
-                  ("id_mm", "ID (mm)", "{:.1f}"), ("fall_rate", "falls", "{:.0%}"), ("mpjpe_mm", "MPJPE (mm)", "{:.0f}"), ("fps", "fps", "{:.0f}"))  # fmt: skip
+                  ("id_mm", "ID (mm)", "{:.1f}"), ("fall_rate", "falls", "{:.0%}"), ("standing_s", "up (s)", "{:.1f}"), ("mpjpe_mm", "MPJPE (mm)", "{:.0f}"), ("fps", "fps", "{:.0f}"))  # fmt: skip
 
 
 def report_table(results: list[dict]) -> str:
