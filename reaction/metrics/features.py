@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from reaction.humanoid import skeleton as sk
+from reaction.io.weights import load_weights, save_weights
 from reaction.math import quat_apply_inverse
 from reaction.math.rotations import heading_quat
 
@@ -101,23 +102,12 @@ def encoder_version(encoder: MotionEncoder) -> str:
 
 
 def save_motion_encoder(encoder: MotionEncoder, path: str | Path, trained_on: list[str]) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     latent = encoder.encoder[-1].out_features
-    temporary = path.with_name(path.name + ".tmp")
-    torch.save(
-        {"format": ENCODER_VERSION, "latent": latent, "trained_on": trained_on, "state_dict": encoder.state_dict()}, temporary
-    )
-    temporary.replace(path)
+    save_weights(path, {"format": ENCODER_VERSION, "latent": latent, "trained_on": trained_on, "state_dict": encoder.state_dict()})
 
 
 def load_motion_encoder(path: str | Path) -> tuple[MotionEncoder, str]:
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # truncated or foreign files raise several kinds
-        raise ValueError(f"{path}: not a motion encoder (unreadable: {type(error).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("format") != ENCODER_VERSION:
-        raise ValueError(f"{path}: not a motion encoder of version {ENCODER_VERSION}")
+    payload = load_weights(path, ENCODER_VERSION, "motion encoder")
     encoder = MotionEncoder(payload["latent"])
     encoder.load_state_dict(payload["state_dict"])
     encoder.eval()

@@ -10,12 +10,14 @@ hinge angles. The model predicts the reactor's change from frame t to t + 1.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
 from torch import nn
 
 from reaction.humanoid import skeleton as sk
+from reaction.io.weights import load_weights, save_weights
 from reaction.math import quat_apply_inverse, quat_from_matrix, quat_mul, quat_to_matrix
 from reaction.math.rotations import heading_quat, matrix_to_rot6d, quat_apply, quat_conjugate, rot6d_to_matrix
 from reaction.motion.clip import InteractionClip
@@ -68,11 +70,15 @@ def window_inputs(frames: dict[str, torch.Tensor], t: torch.Tensor) -> torch.Ten
     index = (t[:, None] + offsets[None]).clamp_min(0)  # (B, H)
     origin, heading = _frame_of(frames["actor_body_pos_w"][t], frames["actor_root_quat_w"][t])
     heading_h = heading[:, None].expand(-1, HISTORY, -1)
-    actor = quat_apply_inverse(heading_h[:, :, None].expand(-1, -1, sk.NUM_BODIES, -1), frames["actor_body_pos_w"][index] - origin[:, None, None])
+    actor = quat_apply_inverse(
+        heading_h[:, :, None].expand(-1, -1, sk.NUM_BODIES, -1), frames["actor_body_pos_w"][index] - origin[:, None, None]
+    )
     reactor = _reactor_features(frames["reactor_root_pos_w"][index], frames["reactor_root_quat_w"][index], frames["reactor_joint_angles"][index],
                                 origin[:, None], heading_h)  # fmt: skip
     history = torch.cat([actor.flatten(-2), reactor], dim=-1)
-    actor_next = quat_apply_inverse(heading[:, None].expand(-1, sk.NUM_BODIES, -1), frames["actor_body_pos_w"][t + 1] - origin[:, None])
+    actor_next = quat_apply_inverse(
+        heading[:, None].expand(-1, sk.NUM_BODIES, -1), frames["actor_body_pos_w"][t + 1] - origin[:, None]
+    )
     last = torch.cat([actor_next.flatten(-2), torch.zeros(t.shape[0], REACTOR_FEATURES)], dim=-1)
     return torch.cat([history, last[:, None]], dim=1)
 
@@ -80,8 +86,16 @@ def window_inputs(frames: dict[str, torch.Tensor], t: torch.Tensor) -> torch.Ten
 def targets(frames: dict[str, torch.Tensor], t: torch.Tensor) -> torch.Tensor:
     """(B, 78) the reactor's change from t to t + 1 in the actor's ground frame at t."""
     origin, heading = _frame_of(frames["actor_body_pos_w"][t], frames["actor_root_quat_w"][t])
-    now = _reactor_features(frames["reactor_root_pos_w"][t], frames["reactor_root_quat_w"][t], frames["reactor_joint_angles"][t], origin, heading)
-    after = _reactor_features(frames["reactor_root_pos_w"][t + 1], frames["reactor_root_quat_w"][t + 1], frames["reactor_joint_angles"][t + 1], origin, heading)
+    now = _reactor_features(
+        frames["reactor_root_pos_w"][t], frames["reactor_root_quat_w"][t], frames["reactor_joint_angles"][t], origin, heading
+    )
+    after = _reactor_features(
+        frames["reactor_root_pos_w"][t + 1],
+        frames["reactor_root_quat_w"][t + 1],
+        frames["reactor_joint_angles"][t + 1],
+        origin,
+        heading,
+    )
     return after - now
 
 
@@ -109,7 +123,9 @@ class KinematicPredictor(nn.Module):
         return self.normalized(tokens) * self.output_std + self.output_mean
 
 
-def train_kinematic_baseline(clips: list[InteractionClip], config: KinematicBaselineConfig = KinematicBaselineConfig()) -> tuple[KinematicPredictor, float]:
+def train_kinematic_baseline(
+    clips: list[InteractionClip], config: KinematicBaselineConfig = KinematicBaselineConfig()
+) -> tuple[KinematicPredictor, float]:
     """Fit on both role assignments of the clips (teacher forcing); returns the model, last loss."""
     torch.manual_seed(config.seed)
     sequences = [_frames(clip, actor) for clip in clips for actor in (0, 1) if clip.num_frames > 2]
@@ -152,7 +168,9 @@ def predict_reaction(model: KinematicPredictor, clip: InteractionClip, actor_ind
         step = torch.tensor([t])
         change = model(window_inputs(frames, step))[0]
         origin, heading = _frame_of(frames["actor_body_pos_w"][t], frames["actor_root_quat_w"][t])
-        now = _reactor_features(frames["reactor_root_pos_w"][t], frames["reactor_root_quat_w"][t], frames["reactor_joint_angles"][t], origin, heading)
+        now = _reactor_features(
+            frames["reactor_root_pos_w"][t], frames["reactor_root_quat_w"][t], frames["reactor_joint_angles"][t], origin, heading
+        )
         after = now + change
         frames["reactor_root_pos_w"][t + 1] = quat_apply(heading, after[:3]) + origin
         frames["reactor_root_quat_w"][t + 1] = quat_mul(heading, quat_from_matrix(rot6d_to_matrix(after[3:9])))
@@ -165,30 +183,23 @@ def predict_reaction(model: KinematicPredictor, clip: InteractionClip, actor_ind
                                              metadata={"source_format": "kinematic-baseline", "reference": clip.name, "actor_index": actor_index})  # fmt: skip
 
 
-
-
-
 BASELINE_FORMAT = "physreaction-kinematic-1"
 
 
 def save_kinematic_baseline(model: KinematicPredictor, config: KinematicBaselineConfig, path, trained_on: list[str]) -> None:
-    import dataclasses
-    from pathlib import Path
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(path.name + ".tmp")
-    torch.save({"format": BASELINE_FORMAT, "config": dataclasses.asdict(config), "trained_on": trained_on, "state_dict": model.state_dict()}, temporary)
-    temporary.replace(path)
+    save_weights(
+        path,
+        {
+            "format": BASELINE_FORMAT,
+            "config": dataclasses.asdict(config),
+            "trained_on": trained_on,
+            "state_dict": model.state_dict(),
+        },
+    )
 
 
 def load_kinematic_baseline(path) -> KinematicPredictor:
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # truncated or foreign files raise several kinds
-        raise ValueError(f"{path}: not a readable kinematic baseline ({type(error).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("format") != BASELINE_FORMAT:
-        raise ValueError(f"{path}: not a kinematic baseline of format {BASELINE_FORMAT}")
+    payload = load_weights(path, BASELINE_FORMAT, "kinematic baseline")
     model = KinematicPredictor(KinematicBaselineConfig(**payload["config"]))
     model.load_state_dict(payload["state_dict"])
     return model.eval()

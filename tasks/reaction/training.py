@@ -32,6 +32,7 @@ from torch import nn
 
 from reaction.humanoid import skeleton as sk
 from reaction.io.files import atomic_write_text
+from reaction.io.weights import load_weights, save_weights
 from reaction.learning.losses import info_nce, latent_l2, top1_accuracy
 from reaction.learning.models import VAE, ForwardDynamics, ReactorPolicy
 from reaction.learning.states import FEATURES_VERSION, SIM_INPUT_FEATURES, STATE_FEATURES, state_positions
@@ -143,21 +144,12 @@ class ReactorCheckpointError(ValueError):
 
 
 def save_checkpoint(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(path.name + ".tmp")
     humanoid = {"features": FEATURES_VERSION, "bodies": sk.NUM_BODIES, "dofs": sk.NUM_DOFS}
-    torch.save({"format": CHECKPOINT_FORMAT, "humanoid": humanoid, **payload}, temporary)
-    temporary.replace(path)
+    save_weights(path, {"format": CHECKPOINT_FORMAT, "humanoid": humanoid, **payload})
 
 
 def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> dict:
-    try:
-        payload = torch.load(path, map_location=device, weights_only=True)
-    except Exception as error:  # a truncated file or foreign pickle: both are "not a checkpoint"
-        raise ReactorCheckpointError(f"{path}: not a readable reactor checkpoint ({type(error).__name__}: {error})") from error
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise ReactorCheckpointError(f"{path}: not a reactor checkpoint of format {CHECKPOINT_FORMAT}")
-    return payload
+    return load_weights(path, CHECKPOINT_FORMAT, "reactor checkpoint", device, ReactorCheckpointError)
 
 
 def build_models(config: ReactorTrainingConfig) -> dict[str, nn.Module]:
