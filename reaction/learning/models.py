@@ -12,7 +12,6 @@ import math
 import torch
 from torch import nn
 
-
 INPUT_CLIP = 5.0
 """the policy's normalised inputs are clipped to +-this"""
 
