@@ -29,7 +29,8 @@ from mujoco import rollout as mj_rollout
 from reaction.humanoid import skeleton as sk
 from reaction.sim.paired import HUMANOIDS_PER_WORLD, PairedSimulation, SimConfig
 
-_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+"""the physics state a WorldState holds: time, qpos, qvel"""
 COORDS = 7 + sk.NUM_DOFS  # qpos per humanoid: root position, root quaternion (w, x, y, z), hinges
 VELOCITIES = 6 + sk.NUM_DOFS  # qvel per humanoid: root linear (world), root angular (body frame), hinges
 
@@ -87,7 +88,7 @@ class MujocoRollout:
         self.threads = threads or max(1, os.cpu_count() or 1)
         self._datas = [mujoco.MjData(self.model) for _ in range(self.threads)]
         self._scratch = mujoco.MjData(self.model)
-        self.state_size = mujoco.mj_stateSize(self.model, _STATE_SPEC)
+        self.state_size = mujoco.mj_stateSize(self.model, STATE_SPEC)
         self._pool = mj_rollout.Rollout(nthread=self.threads)
 
     def close(self) -> None:
@@ -121,7 +122,7 @@ class MujocoRollout:
         data.qpos[:] = qpos
         data.qvel[:] = qvel
         physics = np.empty(self.state_size)
-        mujoco.mj_getState(self.model, data, physics, _STATE_SPEC)
+        mujoco.mj_getState(self.model, data, physics, STATE_SPEC)
         return WorldState(physics[None], np.zeros((1, self.model.nv)))
 
     def coordinates(self, physics: np.ndarray) -> HumanoidCoordinates:
@@ -168,13 +169,13 @@ class MujocoRollout:
         end_physics = np.empty((batch, self.state_size))
         end_warmstart = np.empty((batch, self.model.nv))
         for b in range(batch):
-            mujoco.mj_setState(self.model, data, start.physics[b], _STATE_SPEC)
+            mujoco.mj_setState(self.model, data, start.physics[b], STATE_SPEC)
             data.qacc_warmstart[:] = start.warmstart[b]
             for t in range(steps):
                 data.ctrl[:] = pd_targets[b, t].reshape(-1)
                 for _ in range(self.decimation):
                     mujoco.mj_step(self.model, data)
-                mujoco.mj_getState(self.model, data, physics[b, t], _STATE_SPEC)
+                mujoco.mj_getState(self.model, data, physics[b, t], STATE_SPEC)
                 torques[b, t] = data.actuator_force
             end_physics[b] = physics[b, -1] if steps else start.physics[b]
             end_warmstart[b] = data.qacc_warmstart

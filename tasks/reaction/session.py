@@ -26,7 +26,7 @@ from reaction.humanoid import skeleton as sk
 from reaction.learning.models import ReactorPolicy
 from reaction.learning.states import policy_input
 from reaction.motion.clip import InteractionClip
-from reaction.sim.mujoco_rollout import _STATE_SPEC, MujocoRollout
+from reaction.sim.mujoco_rollout import STATE_SPEC, MujocoRollout
 from reaction.sim.paired import SimConfig
 
 _LOWER, _UPPER = np.asarray(sk.DOF_LOWER_RAD, dtype=np.float64), np.asarray(sk.DOF_UPPER_RAD, dtype=np.float64)
@@ -129,14 +129,14 @@ class ReactorSession:
         """Place both humans (kinematic states as ``clip_state`` gives them), at rest in the solver."""
         physics = self._people(check_state("actor", actor), check_state("reactor", reactor))
         mujoco.mj_resetData(self.engine.model, self.data)
-        mujoco.mj_setState(self.engine.model, self.data, physics, _STATE_SPEC)
+        mujoco.mj_setState(self.engine.model, self.data, physics, STATE_SPEC)
         self._ready = True
 
     @property
     def physics(self) -> np.ndarray:
         """MuJoCo's full physics state of the pair now."""
         physics = np.empty(self.engine.state_size)
-        mujoco.mj_getState(self.engine.model, self.data, physics, _STATE_SPEC)
+        mujoco.mj_getState(self.engine.model, self.data, physics, STATE_SPEC)
         return physics
 
     @torch.no_grad()
@@ -149,7 +149,7 @@ class ReactorSession:
         a, r = self.actor, self.reactor
         body_pos, body_vel = self._bodies(self.data)
         # The actor's next state through the same kinematics: a scratch copy with the actor moved.
-        mujoco.mj_setState(self.engine.model, self._scratch, self._people(actor_next, actor_next), _STATE_SPEC)
+        mujoco.mj_setState(self.engine.model, self._scratch, self._people(actor_next, actor_next), STATE_SPEC)
         next_pos, next_vel = self._bodies(self._scratch)
         root = self.data.qpos.reshape(2, -1)[r]
         s_sim = policy_input(*(torch.from_numpy(x) for x in (body_pos[a], body_vel[a], body_pos[r], body_vel[r], next_pos[a], next_vel[a])),
