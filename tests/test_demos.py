@@ -213,8 +213,8 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     # Attempts of one clip differ by the exploration noise.
     by_attempt = {(r["clip"], r["attempt"]): a for r, a in records}
     clip = short_clips[0].name
-    if (clip, 0) in by_attempt and (clip, 1) in by_attempt:
-        assert not np.array_equal(by_attempt[(clip, 0)]["pd_targets"], by_attempt[(clip, 1)]["pd_targets"])
+    assert (clip, 0) in by_attempt and (clip, 1) in by_attempt, sorted(by_attempt)
+    assert not np.array_equal(by_attempt[(clip, 0)]["pd_targets"], by_attempt[(clip, 1)]["pd_targets"])
     run(tmp_path / "killed", stop_after_chunks=1)  # 4 attempts in chunks of 3: killed after the first
     run(tmp_path / "killed")
     assert _checksums(tmp_path / "killed") == _checksums(tmp_path / "whole")

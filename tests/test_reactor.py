@@ -186,6 +186,10 @@ def test_ablation_switches_train(demos, tmp_path):
         config = dataclasses.replace(config, igsl=dataclasses.replace(config.igsl, rounds=0))
         results = train_reactor(config)
         assert np.isfinite(results["policy"]["action_error_rad"]), name
+        if name == "no_fdm":
+            assert results["policy"]["loss_fd"] == 0.0  # the switch removes the term
+        else:
+            assert results["policy"]["loss_fd"] > 0.0
 
 
 def test_kmeans_assignment_is_deterministic_for_a_seed():
