@@ -137,6 +137,7 @@ BAD_INPUTS = [
     ("eval reactor", "--builtin --reactor {missing}", "no such file"),
     ("eval reactor", "--builtin --kinematic {random}", "not a readable kinematic baseline"),
     ("eval reactor", "--builtin --real --encoder {missing}", "no such file"),
+    ("eval reactor", "--builtin --real --tracker {random}", "give --kinematic too"),
     ("eval reactor", "--builtin --real --encoder {random}", "not a readable motion encoder"),
     ("train motion-encoder", "", "nothing to train on"),
     ("train motion-encoder", "--builtin --steps 0", "--steps"),

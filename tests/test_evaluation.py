@@ -63,3 +63,12 @@ def test_the_kinematic_baseline_predicts_online_and_is_scored_like_any_method(en
     out = tmp_path / "kinematic.json"
     assert main(["eval", "reactor", "--kinematic", str(model_path), "--builtin", "--encoder", str(encoder), "--json", str(out)]) == 0
     assert json.loads(out.read_text())["summary"]["fps"] > 0
+    # InsActor-style: the prediction tracked in simulation by the committed tracker.
+    from pathlib import Path
+
+    tracker = Path(__file__).resolve().parents[1] / "assets" / "tracker" / "in_progress" / "tracker.pt"
+    clip_path = clip.save(tmp_path / "high_five.npz")
+    out = tmp_path / "insactor.json"
+    assert main(["eval", "reactor", "--kinematic", str(model_path), "--tracker", str(tracker), "--motions", str(clip_path), "--encoder", str(encoder), "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["method"] == "kinematic baseline, tracked" and result["clips"]["high_five"]["frames"] == clip.num_frames

@@ -92,6 +92,9 @@ class EvalReactorArgs:
     real: bool = False
     kinematic: Path | None = None
     """a kinematic baseline checkpoint (`physreaction train kinematic-baseline`): predicted, not simulated"""
+    tracker: Path | None = None
+    """with --kinematic: track its predictions (both humans) in simulation with this RL tracker
+    checkpoint, the InsActor-style pipeline"""
     name: str | None = None
     """the method's name in the table (default: from the source)"""
     encoder: Path = PACKAGED_ENCODER
@@ -105,6 +108,9 @@ class EvalReactorArgs:
             raise ValueError("give exactly one of --reactor, --kinematic, --rollouts and --real")
         checks.existing_file("--reactor", self.reactor)
         checks.existing_file("--kinematic", self.kinematic)
+        checks.existing_file("--tracker", self.tracker)
+        if self.tracker is not None and self.kinematic is None:
+            raise ValueError("--tracker tracks the kinematic baseline's predictions: give --kinematic too")
         if not self.encoder.is_file():
             raise FileNotFoundError(f"--encoder {self.encoder}: no such file (`physreaction train motion-encoder` writes one)")
 
@@ -128,8 +134,13 @@ def run_eval_reactor(args: EvalReactorArgs) -> int:
         model = load_kinematic_baseline(args.kinematic)
         start = time.perf_counter()
         rollouts = [predict_reaction(model, clip, args.actor_index) for clip in clips]
-        speed = {"fps": sum(c.num_frames - 1 for c in clips) / (time.perf_counter() - start), "device": "cpu"}
         name = args.name or "kinematic baseline"
+        if args.tracker is not None:  # InsActor-style: the prediction becomes the tracker's reference
+            from tasks.tracking.policy import track_clips
+
+            rollouts = track_clips(args.tracker, rollouts, "cpu").recorded
+            name = args.name or "kinematic baseline, tracked"
+        speed = {"fps": sum(c.num_frames - 1 for c in clips) / (time.perf_counter() - start), "device": "cpu"}
     elif args.rollouts is not None:
         paths = [args.rollouts / f"{clip.name}_reaction.npz" for clip in clips]
         missing = [str(p) for p in paths if not p.is_file()]
