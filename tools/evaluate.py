@@ -17,13 +17,13 @@ PACKAGED_ENCODER = ASSETS / "eval" / "motion_encoder.pt"
 
 
 @dataclass
-class TrainMotionEncoderArgs:
-    """Fit the motion feature encoder behind FVD and diversity on the training clips' recorded
-    reactions (2-s windows, both role assignments), and write it frozen."""
+class _TrainOnClipsArgs:
+    """What the evaluation's own models are fitted on: recorded clips (the training split)."""
 
     motions: tuple[Path, ...] = ()
+    """canonical two-person clip files or folders"""
     builtin: bool = False
-    out: Path = PACKAGED_ENCODER
+    """also the built-in interactions"""
     steps: int = 2000
     seed: int = 0
 
@@ -31,6 +31,14 @@ class TrainMotionEncoderArgs:
         checks.at_least("--steps", self.steps, 1)
         if not self.motions and not self.builtin:
             raise ValueError("nothing to train on: give --motions or --builtin")
+
+
+@dataclass
+class TrainMotionEncoderArgs(_TrainOnClipsArgs):
+    """Fit the motion feature encoder behind FVD and diversity on the training clips' recorded
+    reactions (2-s windows, both role assignments), and write it frozen."""
+
+    out: Path = PACKAGED_ENCODER
 
 
 def run_train_motion_encoder(args: TrainMotionEncoderArgs) -> int:
@@ -50,20 +58,11 @@ def run_train_motion_encoder(args: TrainMotionEncoderArgs) -> int:
 
 
 @dataclass
-class TrainKinematicBaselineArgs:
+class TrainKinematicBaselineArgs(_TrainOnClipsArgs):
     """Fit the kinematic baseline (a transformer from both humans' last second and the actor's
     next frame to the reactor's next pose, no physics) on the training clips' recorded reactions."""
 
-    motions: tuple[Path, ...] = ()
-    builtin: bool = False
     out: Path = ASSETS / "eval" / "kinematic_baseline.pt"
-    steps: int = 2000
-    seed: int = 0
-
-    def check(self) -> None:
-        checks.at_least("--steps", self.steps, 1)
-        if not self.motions and not self.builtin:
-            raise ValueError("nothing to train on: give --motions or --builtin")
 
 
 def run_train_kinematic_baseline(args: TrainKinematicBaselineArgs) -> int:
