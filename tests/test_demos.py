@@ -4,6 +4,9 @@ a damaged shard is found and rewritten, and a folder of another config is refuse
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -127,6 +130,20 @@ def _generate(out, clips, **kwargs):
     return generate_demos(clips, out, config, SamplingTrackerConfig(samples=8, elites=2), threads=1, **kwargs)
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli_job(tmp_path, clips, out, attempts: int) -> list[str]:
+    """The `demos generate` command line of _generate's config (attempts aside), on the clips
+    written to files: what the subprocess tests run."""
+    folder = tmp_path / "clips"
+    for clip in clips:
+        clip.save(folder / f"{clip.name}.npz")
+    return [sys.executable, "-m", "tools.cli", "demos", "generate", "--motions", str(folder), "--out", str(out), "--samples", "8",
+            "--sampling.elites", "2", "--threads", "1", "--job.attempts", str(attempts), "--job.min-window-s", "0.1", "--job.margin-s", "0",
+            "--job.shard-steps", "20"]  # fmt: skip
+
+
 def test_generated_demos_replay_exactly_and_a_killed_job_resumes_to_the_same_shards(tmp_path, short_clips):
     from tasks.tracking.demos import DemoJobConfig, kept_window
     from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
@@ -160,20 +177,11 @@ def test_generated_demos_replay_exactly_and_a_killed_job_resumes_to_the_same_sha
 
 
 def test_two_ranks_in_two_processes_merge_into_the_one_process_dataset(tmp_path, short_clips):
-    import subprocess
-    import sys
-    from pathlib import Path
-
     from tools.cli import main
 
-    clips = tmp_path / "clips"
-    for clip in short_clips:
-        clip.save(clips / f"{clip.name}.npz")
     out = tmp_path / "ranks"
-    command = [sys.executable, "-m", "tools.cli", "demos", "generate", "--motions", str(clips), "--out", str(out), "--samples", "8", "--sampling.elites", "2",
-               "--threads", "1", "--job.attempts", "2", "--job.min-window-s", "0.1", "--job.margin-s", "0", "--job.shard-steps", "20", "--world-size", "2"]  # fmt: skip
-    root = Path(__file__).resolve().parents[1]
-    processes = [subprocess.Popen([*command, "--rank", str(rank)], cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for rank in (0, 1)]
+    command = [*_cli_job(tmp_path, short_clips, out, attempts=2), "--world-size", "2"]
+    processes = [subprocess.Popen([*command, "--rank", str(rank)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for rank in (0, 1)]
     for process in processes:
         assert process.wait(timeout=600) == 0, process.stderr.read().decode()[-2000:]
     assert main(["demos", "merge", str(out)]) == 0
@@ -194,12 +202,11 @@ def test_two_ranks_in_two_processes_merge_into_the_one_process_dataset(tmp_path,
 
 
 def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shards(tmp_path, short_clips):
-    from pathlib import Path
 
     from tasks.tracking.demos import DemoJobConfig
     from tasks.tracking.rl_demos import generate_demos_rl
 
-    checkpoint = Path(__file__).resolve().parents[1] / "assets" / "tracker" / "in_progress" / "tracker.pt"
+    checkpoint = ROOT / "assets" / "tracker" / "in_progress" / "tracker.pt"
     config = DemoJobConfig(attempts=2, min_window_s=0.1, margin_s=0.0, shard_steps=20)
 
     def run(out, **kwargs):
@@ -227,29 +234,21 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
 def test_sigkill_at_five_points_then_rerun_gives_the_uninterrupted_dataset(tmp_path, short_clips):
     import os
     import signal
-    import subprocess
-    import sys
     import time
-    from pathlib import Path
 
     from tasks.tracking.demos import DemoJobConfig, generate_demos
     from tasks.tracking.sampling import SamplingTrackerConfig
 
-    clips = tmp_path / "clips"
-    for clip in short_clips:
-        clip.save(clips / f"{clip.name}.npz")
     out = tmp_path / "killed"
-    command = [sys.executable, "-m", "tools.cli", "demos", "generate", "--motions", str(clips), "--out", str(out), "--samples", "8", "--sampling.elites", "2",
-               "--threads", "1", "--job.attempts", "4", "--job.min-window-s", "0.1", "--job.margin-s", "0", "--job.shard-steps", "20"]  # fmt: skip
-    root = Path(__file__).resolve().parents[1]
+    command = _cli_job(tmp_path, short_clips, out, attempts=4)
     delays = np.random.default_rng(7).uniform(3.0, 9.0, size=5)  # seconds after start: imports, set-up or generation
     for delay in delays:
-        process = subprocess.Popen(command, cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         time.sleep(delay)
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
         process.wait()
-    finished = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=600, check=False)
+    finished = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600, check=False)
     assert finished.returncode == 0, finished.stderr[-2000:]
     config = DemoJobConfig(attempts=4, min_window_s=0.1, margin_s=0.0, shard_steps=20)
     generate_demos(sorted(short_clips, key=lambda c: c.name), tmp_path / "whole", config, SamplingTrackerConfig(samples=8, elites=2), threads=1)
