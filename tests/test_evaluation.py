@@ -46,6 +46,34 @@ def test_the_report_renders_the_table_and_plots_from_fixture_jsons(tmp_path):
     assert not (tmp_path / "broken_report").exists()
 
 
+def test_fvd_and_diversity_over_seeds_draw_windows_and_are_reproducible():
+    import numpy as np
+
+    from tasks.reaction.evaluation import seeded_feature_scores
+
+    rng = np.random.default_rng(0)
+    real = rng.normal(size=(300, 8))
+    same = seeded_feature_scores(real, real, seeds=4, samples=1000)  # fewer windows than samples: all of them
+    assert same["fvd"] == pytest.approx(0.0, abs=1e-6) and same["fvd_std"] == pytest.approx(0.0, abs=1e-6) and same["fvd_samples"] == 300
+    shifted = seeded_feature_scores(real + 0.5, real, seeds=4, samples=100)  # 100 of 300 per seed: the seeds differ
+    assert shifted["fvd"] > 1.0 and shifted["fvd_std"] > 0 and shifted["diversity_std"] > 0
+    assert seeded_feature_scores(real + 0.5, real, seeds=4, samples=100) == shifted
+    assert seeded_feature_scores(real[:1], real)["fvd"] is None
+
+
+def test_the_report_plots_fvd_over_training_noise_per_family(tmp_path):
+    runs = []
+    for method, noise, fvd in (("ours", 0.0, 1.0), ("ours_n1", 0.01, 1.2), ("insactor", 0.0, 2.0), ("insactor_n1", 0.01, 3.0)):
+        summary = {"fvd": fvd, "fvd_std": 0.1, "diversity": 10.0, "diversity_pairs": 300, "fvd_seeds": 10, "fvd_samples": 400, "windows": 400}
+        path = tmp_path / f"{method}.json"
+        path.write_text(json.dumps({"method": method, "encoder": "motion-ae-1:test", "summary": summary, "training_pose_noise": noise}))
+        runs.append(str(path))
+    out = tmp_path / "report"
+    assert main(["report", *runs, "--out", str(out), "--noise-series", "ours=ours,ours_n1", "insactor=insactor,insactor_n1"]) == 0
+    assert (out / "noise.png").stat().st_size > 5000 and "| ours | 1.00 ± 0.10 |" in (out / "table.md").read_text()
+    assert main(["report", *runs, "--out", str(tmp_path / "bad"), "--noise-series", "ours=ours,missing"]) == 1
+
+
 def test_the_kinematic_baseline_predicts_online_and_is_scored_like_any_method(encoder, tmp_path):
     import numpy as np
 
@@ -53,7 +81,7 @@ def test_the_kinematic_baseline_predicts_online_and_is_scored_like_any_method(en
     from tasks.reaction.baselines import load_kinematic_baseline, predict_reaction
 
     model_path = tmp_path / "kinematic.pt"
-    assert main(["train", "kinematic-baseline", "--builtin", "--steps", "20", "--out", str(model_path)]) == 0
+    assert main(["train", "kinematic-baseline", "--builtin", "--steps", "20", "--pose-noise", "0.01", "--out", str(model_path)]) == 0
     clip = high_five()
     prediction = predict_reaction(load_kinematic_baseline(model_path), clip)
     assert prediction.num_frames == clip.num_frames
@@ -62,7 +90,8 @@ def test_the_kinematic_baseline_predicts_online_and_is_scored_like_any_method(en
     assert np.isfinite(prediction.body_pos_w).all() and not np.allclose(prediction.body_pos_w[1, -1], clip.body_pos_w[1, -1], atol=1e-3)
     out = tmp_path / "kinematic.json"
     assert main(["eval", "reactor", "--kinematic", str(model_path), "--builtin", "--encoder", str(encoder), "--json", str(out)]) == 0
-    assert json.loads(out.read_text())["summary"]["fps"] > 0
+    result = json.loads(out.read_text())
+    assert result["summary"]["fps"] > 0 and result["training_pose_noise"] == 0.01  # read back from the checkpoint
     # InsActor-style: the prediction tracked in simulation by the committed tracker.
     from pathlib import Path
 

@@ -63,6 +63,8 @@ class TrainKinematicBaselineArgs(_TrainOnClipsArgs):
     next frame to the reactor's next pose, no physics) on the training clips' recorded reactions."""
 
     out: Path = ASSETS / "eval" / "kinematic_baseline.pt"
+    pose_noise: float = 0.0
+    """std of Gaussian noise on the training poses (m and rad): the noisy-data analysis (0.01, 0.05)"""
 
 
 def run_train_kinematic_baseline(args: TrainKinematicBaselineArgs) -> int:
@@ -70,7 +72,8 @@ def run_train_kinematic_baseline(args: TrainKinematicBaselineArgs) -> int:
     from tasks.tracking.clips import load_clips
 
     clips = load_clips(args.motions, args.builtin)
-    config = KinematicBaselineConfig(steps=args.steps, seed=args.seed)
+    checks.at_least("--pose-noise", args.pose_noise, 0.0)
+    config = KinematicBaselineConfig(steps=args.steps, seed=args.seed, pose_noise=args.pose_noise)
     model, loss = train_kinematic_baseline(clips, config)
     save_kinematic_baseline(model, config, args.out, [c.name for c in clips])
     print(f"wrote {args.out}: trained on {len(clips)} clips, final loss {loss:.4f} (standardised units)")
@@ -124,13 +127,14 @@ def run_eval_reactor(args: EvalReactorArgs) -> int:
 
     clips = load_clips(args.motions, args.builtin)
     encoder, version = load_motion_encoder(args.encoder)
-    speed = None
+    speed, training_noise = None, None  # the noise on the method's training poses, where it has any
     if args.real:
         rollouts, name = clips, args.name or "real"
     elif args.kinematic is not None:
         from tasks.reaction.baselines import load_kinematic_baseline, predict_reaction
 
         model = load_kinematic_baseline(args.kinematic)
+        training_noise = model.config.pose_noise
         start = time.perf_counter()
         rollouts = [predict_reaction(model, clip, args.actor_index) for clip in clips]
         name = args.name or "kinematic baseline"
@@ -148,8 +152,10 @@ def run_eval_reactor(args: EvalReactorArgs) -> int:
         rollouts, name = [InteractionClip.load(p) for p in paths], args.name or args.rollouts.name
     else:
         from tasks.reaction.session import ReactorSession, react_clip
+        from tasks.reaction.training import load_reactor_policy
 
         session = ReactorSession.from_checkpoint(args.reactor, actor_index=args.actor_index)
+        training_noise = load_reactor_policy(args.reactor)[1]["config"]["data"]["pose_noise_m"]
         rollouts, steps, start = [], 0, time.perf_counter()
         try:
             for clip in clips:
@@ -161,6 +167,7 @@ def run_eval_reactor(args: EvalReactorArgs) -> int:
         name = args.name or f"reactor ({args.reactor})"
     result = score_rollouts(name, rollouts, clips, encoder, version, args.actor_index, speed)
     result["clips_evaluated"] = [clip.name for clip in clips]
+    result["training_pose_noise"] = training_noise
     atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
     print(json.dumps(result["summary"], indent=2))
     print(f"wrote {args.json} (encoder {version})")
@@ -173,12 +180,19 @@ class ReportArgs:
 
     runs: Annotated[tuple[Path, ...], tyro.conf.Positional]
     out: Path = Path("outputs/report")
+    noise_series: tuple[str, ...] = ()
+    """LABEL=METHOD,METHOD,...: methods (table names) of one family trained on noisier and noisier
+    poses; each series is a line of FVD over the training noise in OUT/noise.png"""
 
     def check(self) -> None:
         if not self.runs:
             raise ValueError("give at least one `eval reactor` JSON")
         for path in self.runs:
             checks.existing_file("run", path)
+        for series in self.noise_series:
+            label, _, methods = series.partition("=")
+            if not label or not methods:
+                raise ValueError(f"--noise-series {series!r}: expected LABEL=METHOD,METHOD,...")
 
 
 def run_report(args: ReportArgs) -> int:
@@ -215,4 +229,33 @@ def run_report(args: ReportArgs) -> int:
     plt.close(figure)
     print(table)
     print(f"wrote {args.out / 'table.md'} and {args.out / 'metrics.png'}")
+    if args.noise_series:
+        _plot_noise_series(results, args.noise_series, args.out / "noise.png")
+        print(f"wrote {args.out / 'noise.png'}")
     return 0
+
+
+def _plot_noise_series(results: list[dict], series: tuple[str, ...], path: Path) -> None:
+    """FVD (mean and std over seeds) against the training pose noise, one line per family."""
+    import matplotlib.pyplot as plt
+
+    by_method = {r["method"]: r for r in results}
+    figure, axis = plt.subplots(figsize=(4.2, 3.2))
+    for index, entry in enumerate(series):
+        label, _, methods = entry.partition("=")
+        points = []
+        for method in methods.split(","):
+            if method not in by_method:
+                raise ValueError(f"--noise-series {label}: no result named {method!r} (names: {', '.join(by_method)})")
+            result = by_method[method]
+            if result.get("training_pose_noise") is None:
+                raise ValueError(f"--noise-series {label}: {method} has no training pose noise (a reactor or kinematic baseline run)")
+            points.append((result["training_pose_noise"], result["summary"]["fvd"], result["summary"].get("fvd_std") or 0.0))
+        noise, fvd, spread = zip(*sorted(points))
+        axis.errorbar(noise, fvd, yerr=spread, marker="o", capsize=3, color=f"C{index}", label=label)
+    axis.set_xlabel("pose noise on the training data (std)")
+    axis.set_ylabel("FVD")
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)

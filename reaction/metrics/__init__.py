@@ -1,2 +1,4 @@
-"""Metrics: tracking errors (PHC definitions, tracking.py). How deep the partners' bodies overlap is
-reaction.humanoid.geometry.partner_overlap."""
+"""Metrics as pure functions on motions or rollouts: tracking errors (PHC definitions, ``tracking``),
+falls, jerk and errors to a reference (``motion``), ground distance, interpenetration, FVD and
+diversity (``interaction``), and the frozen motion feature encoder behind FVD (``features``). How
+deep the partners' bodies overlap during a clip is reaction.humanoid.geometry.partner_overlap."""

@@ -111,7 +111,7 @@ def frechet_distance(features_a: np.ndarray, features_b: np.ndarray) -> float:
 
     mean_a, mean_b = features_a.mean(0), features_b.mean(0)
     cov_a, cov_b = np.cov(features_a, rowvar=False), np.cov(features_b, rowvar=False)
-    root, _ = linalg.sqrtm(cov_a @ cov_b, disp=False)
+    root = linalg.sqrtm(cov_a @ cov_b)
     root = root.real if np.iscomplexobj(root) else root
     # A set against itself gives 0 up to the square root's rounding, which may dip below it.
     return max(0.0, float(((mean_a - mean_b) ** 2).sum() + np.trace(cov_a + cov_b - 2.0 * root)))

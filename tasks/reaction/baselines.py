@@ -37,6 +37,9 @@ class KinematicBaselineConfig:
     layers: int = 2
     heads: int = 4
     seed: int = 0
+    pose_noise: float = 0.0
+    """std of Gaussian noise added once to the training clips' poses (the paper's noisy-data
+    analysis, 0.01 and 0.05): body and root positions in m, hinge angles in rad"""
 
 
 def _frames(clip: InteractionClip, actor: int) -> dict[str, torch.Tensor]:
@@ -104,6 +107,7 @@ class KinematicPredictor(nn.Module):
 
     def __init__(self, config: KinematicBaselineConfig = KinematicBaselineConfig()):
         super().__init__()
+        self.config = config
         features = ACTOR_FEATURES + REACTOR_FEATURES
         self.register_buffer("input_mean", torch.zeros(features))
         self.register_buffer("input_std", torch.ones(features))
@@ -131,6 +135,13 @@ def train_kinematic_baseline(
     sequences = [_frames(clip, actor) for clip in clips for actor in (0, 1) if clip.num_frames > 2]
     if not sequences:
         raise ValueError("the kinematic baseline needs clips of at least 3 frames")
+    if config.pose_noise < 0:
+        raise ValueError(f"the pose noise must be non-negative, got {config.pose_noise}")
+    if config.pose_noise > 0:  # a noisy copy of the dataset, drawn once (not fresh every batch)
+        noise = torch.Generator().manual_seed(config.seed + 1)
+        for sequence in sequences:
+            for key in ("actor_body_pos_w", "reactor_root_pos_w", "reactor_joint_angles"):
+                sequence[key] = sequence[key] + config.pose_noise * torch.randn(sequence[key].shape, generator=noise)
     lengths = torch.tensor([s["actor_body_pos_w"].shape[0] for s in sequences])
     model = KinematicPredictor(config)
     with torch.no_grad():  # normalisation from a sample of every sequence

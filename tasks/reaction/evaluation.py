@@ -19,6 +19,12 @@ from reaction.metrics.motion import fall_frame, mean_jerk, mpjpe_mm
 from reaction.motion.clip import InteractionClip
 
 DIVERSITY_PAIRS = 300
+"""random pairs of generated windows per seed behind Div"""
+FVD_SAMPLES = 1000
+"""windows drawn (without replacement) from each of the generated and real sets per seed"""
+FVD_SEEDS = 10
+WINDOW_STRIDE_FRAMES = 3
+"""a 2-s window starts every 0.1 s: overlapping windows, so that a few clips still give hundreds"""
 
 
 def score_rollouts(method: str, rollouts: list[InteractionClip], references: list[InteractionClip], encoder: MotionEncoder, encoder_version: str,
@@ -44,15 +50,14 @@ def score_rollouts(method: str, rollouts: list[InteractionClip], references: lis
             "mpjpe_mm": mpjpe_mm(pos[reactor], reference.body_pos_w[reactor, :frames]),
             "jerk_m_per_s3": mean_jerk(pos[reactor], rollout.fps),
         }  # fmt: skip
-        generated.append(reaction_windows(pos, quat, actor_index))
-        real.append(reaction_windows(reference.body_pos_w[:, :frames], reference.body_quat_w[:, :frames], actor_index))
+        generated.append(reaction_windows(pos, quat, actor_index, WINDOW_STRIDE_FRAMES))
+        real.append(reaction_windows(reference.body_pos_w[:, :frames], reference.body_quat_w[:, :frames], actor_index, WINDOW_STRIDE_FRAMES))
     generated_features = motion_features(encoder, np.concatenate(generated))
     real_features = motion_features(encoder, np.concatenate(real))
     values = list(per_clip.values())
     summary = {
-        "fvd": frechet_distance(generated_features, real_features) if min(len(generated_features), len(real_features)) > 1 else None,
-        "diversity": diversity(generated_features, DIVERSITY_PAIRS) if len(generated_features) > 1 else None,
-        "diversity_pairs": DIVERSITY_PAIRS, "windows": len(generated_features),
+        **seeded_feature_scores(generated_features, real_features),
+        "windows": len(generated_features), "real_windows": len(real_features),
         "gd_mm": float(np.mean([v["gd_mm"] for v in values])), "iv_cm3": float(np.mean([v["iv_cm3"] for v in values])),
         "id_mm": float(np.mean([v["id_mm"] for v in values])), "fall_rate": float(np.mean([v["reactor_fell"] for v in values])),
         "standing_s": float(np.mean([v["standing_s"] for v in values])),
@@ -60,6 +65,24 @@ def score_rollouts(method: str, rollouts: list[InteractionClip], references: lis
         "fps": None if speed is None else speed.get("fps"),
     }  # fmt: skip
     return {"method": method, "encoder": encoder_version, "summary": summary, "clips": per_clip, "speed": speed or {}}
+
+
+def seeded_feature_scores(generated: np.ndarray, real: np.ndarray, seeds: int = FVD_SEEDS, samples: int = FVD_SAMPLES) -> dict:
+    """FVD and Div as the paper reports them, mean and std over ``seeds`` draws: per seed, FVD
+    between up to ``samples`` windows drawn without replacement from each set of (N, F) features
+    (all of them where a set has fewer, so every seed sees the same FVD then), and Div over
+    DIVERSITY_PAIRS random pairs of generated windows. None where a set has under 2 windows."""
+    if min(len(generated), len(real)) < 2:
+        return {"fvd": None, "fvd_std": None, "diversity": None, "diversity_std": None}
+    fvd, div = [], []
+    for seed in range(seeds):  # over seeds
+        rng = np.random.default_rng(seed)
+        picked_generated = np.sort(rng.permutation(len(generated))[:samples])
+        picked_real = np.sort(rng.permutation(len(real))[:samples])
+        fvd.append(frechet_distance(generated[picked_generated], real[picked_real]))
+        div.append(diversity(generated, DIVERSITY_PAIRS, seed))
+    return {"fvd": float(np.mean(fvd)), "fvd_std": float(np.std(fvd)), "diversity": float(np.mean(div)), "diversity_std": float(np.std(div)),
+            "fvd_seeds": seeds, "fvd_samples": min(samples, len(generated), len(real)), "diversity_pairs": DIVERSITY_PAIRS}  # fmt: skip
 
 
 REPORT_COLUMNS = (("fvd", "FVD", "{:.2f}"), ("diversity", "Div", "{:.2f}"), ("gd_mm", "GD (mm)", "{:.1f}"), ("iv_cm3", "IV (cm^3)", "{:.2f}"),
@@ -74,11 +97,20 @@ def report_table(results: list[dict]) -> str:
     for result in results:
         cells = []
         for key, _, form in REPORT_COLUMNS:
-            value = result["summary"].get(key)
-            cells.append("-" if value is None else form.format(value))
+            value, spread = result["summary"].get(key), result["summary"].get(f"{key}_std")
+            cells.append("-" if value is None else form.format(value) + ("" if spread is None else " ± " + form.format(spread)))
         lines.append(f"| {result['method']} | " + " | ".join(cells) + " |")
     lines.append("")
-    lines.append(
-        f"Motion features: encoder {', '.join(encoders)}; diversity over {results[0]['summary']['diversity_pairs']} random pairs."
-    )
+    first = results[0]["summary"]
+    if "fvd_seeds" in first:
+        counts = sorted({r["summary"]["windows"] for r in results if "windows" in r["summary"]})
+        windows = "-".join(str(c) for c in ((counts[0], counts[-1]) if len(counts) > 1 else counts)) or "?"
+        lines.append(
+            f"Motion features: encoder {', '.join(encoders)}; 2-s windows starting every 0.1 s. FVD and Div: mean ± std over "
+            f"{first['fvd_seeds']} seeds, each FVD between up to {FVD_SAMPLES} windows drawn from the generated and from the "
+            f"real windows (all of them where there are fewer: {windows} windows per method here), each Div over "
+            f"{first['diversity_pairs']} random pairs of generated windows."
+        )
+    else:  # results written before the seeded scores
+        lines.append(f"Motion features: encoder {', '.join(encoders)}; diversity over {first.get('diversity_pairs')} random pairs.")
     return "\n".join(lines) + "\n"

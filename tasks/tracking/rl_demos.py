@@ -1,6 +1,6 @@
 """Demonstrations from the RL tracker: many (clip, attempt) pairs at once, one per world.
 
-The (clip, attempt) pairs of the job, in a fixed order, are cut into chunks of ``num_worlds``;
+The (clip, attempt) pairs of the job, ordered by clip length, are cut into chunks of ``num_worlds``;
 a chunk runs in one batched rollout of the tracker from every clip's first frame (the last chunk
 fills its spare worlds with repeats whose results are dropped). Attempts differ by the policy's
 exploration: each action is the actor's mean plus ``action_noise`` times its learned std times a
@@ -60,7 +60,10 @@ def generate_demos_rl(
         clips, out = clips[rank::world_size], Path(out) / RANK_FOLDER.format(rank)
     writer = DemoWriter(out, job, rl_tracker_identity(checkpoint), [clip.name for clip in clips], config.shard_steps)
     done = writer.attempts_done()
-    attempts = [(c, a) for c in range(len(clips)) for a in range(config.attempts)]
+    # Clips of similar length share a chunk: a chunk runs as long as its longest clip, so mixing
+    # 3 s and 10 s clips would leave a third of the worlds idle. The order is fixed by the clips alone.
+    by_length = sorted(range(len(clips)), key=lambda c: (clips[c].num_frames, c))
+    attempts = [(c, a) for c in by_length for a in range(config.attempts)]
     chunks = [attempts[i : i + num_worlds] for i in range(0, len(attempts), num_worlds)]
     todo = [(i, chunk) for i, chunk in enumerate(chunks) if not all(f"{clips[c].name}#{a}" in done for c, a in chunk)]
     if not todo:

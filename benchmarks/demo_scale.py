@@ -1,0 +1,167 @@
+"""The RL-tracker demonstration job at InterHuman scale on one GPU, end to end including writing.
+
+    python -m benchmarks.demo_scale --device cuda --clips 7800 --attempts 10 --num-worlds 4096 \\
+        --tracker assets/tracker/in_progress/tracker.pt --out /tmp/demo_scale --json result.json
+
+The workload stands in for InterHuman (7,800 two-person clips of 3-10 s): each clip is one of the
+built-in interactions replayed over a duration drawn uniformly from 3-10 s (slowed down or sped up),
+30 fps. By default every attempt is kept whole (``--keep-all``: the failure threshold is lifted), so
+that the bytes written are those of a tracker that never fails, the most the job can write. The
+JSON holds the job's time, its rate in pair control steps per second beside the bare paired
+simulation stepping the same worlds with the tracking task's settings on the same card, the GB
+written and the peak GPU memory; it is rewritten after every chunk, so a killed run leaves its
+rate so far.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import json
+import time
+from dataclasses import dataclass
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reaction.io.files import atomic_write_text
+
+
+@dataclass
+class DemoScaleArgs:
+    tracker: Path = Path("assets/tracker/in_progress/tracker.pt")
+    out: Path = Path("/tmp/demo_scale")
+    """the dataset folder (emptied first)"""
+    device: str = "cuda"
+    clips: int = 7800
+    attempts: int = 10
+    num_worlds: int = 4096
+    min_s: float = 3.0
+    max_s: float = 10.0
+    keep_all: bool = True
+    """keep every attempt whole (threshold lifted): the write volume of a tracker that never fails"""
+    shard_steps: int = 32768
+    bare_steps: int = 200
+    """steps of the bare-simulation measurement"""
+    seed: int = 0
+    json: Path | None = None
+
+
+def synthetic_clips(count: int, min_s: float, max_s: float, seed: int = 0) -> list:
+    """``count`` clips, the built-in interactions time-warped to durations drawn in [min_s, max_s]
+    (rounded to 0.1 s, so that only a few hundred distinct clips are built)."""
+    from reaction.motion.clip import InteractionClip
+    from reaction.motion.procedural import FPS, builtin_clips
+
+    rng = np.random.default_rng(seed)
+    bases = builtin_clips()
+    durations = np.round(rng.uniform(min_s, max_s, count), 1)
+    built: dict[tuple[int, float], InteractionClip] = {}
+    clips = []
+    for index, duration in enumerate(durations):
+        key = (index % len(bases), float(duration))
+        if key not in built:
+            base = bases[key[0]]
+            frames = int(round(duration * FPS)) + 1
+            source = np.linspace(0.0, base.num_frames - 1, frames)
+            lower = np.floor(source).astype(int).clip(max=base.num_frames - 2)
+            blend = (source - lower)[None, :, None]
+
+            def warp(values: np.ndarray) -> np.ndarray:
+                return (1 - blend) * values[:, lower] + blend * values[:, lower + 1]
+
+            # Neighbouring frames' quaternions lie in one hemisphere, so normalised lerp suffices.
+            built[key] = InteractionClip.from_joint_angles(
+                warp(base.root_pos_w), warp(base.root_quat_w), warp(base.joint_angles), fps=FPS,
+                name=f"{base.name}_{duration:.1f}s", metadata={"source_format": "procedural", "benchmark": "demo_scale"},
+            )  # fmt: skip
+        clips.append(dataclasses.replace(built[key], name=f"synthetic_{index:05d}"))
+    return clips
+
+
+def _gpu_memory(device: torch.device) -> dict:
+    import warp as wp
+
+    if device.type != "cuda":
+        return {}
+    free, total = torch.cuda.mem_get_info(device)
+    return {"torch_peak_gb": torch.cuda.max_memory_allocated(device) / 1e9, "warp_mempool_peak_gb": wp.get_mempool_used_mem_high(str(device)) / 1e9,
+            "device_used_now_gb": (total - free) / 1e9, "device_total_gb": total / 1e9}  # fmt: skip
+
+
+def _folder_gb(folder: Path) -> float:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file()) / 1e9
+
+
+def _bare_rate(args: DemoScaleArgs, clips: list) -> float:
+    """Pair control steps/s of the tracking task's simulation alone (fixed PD targets), same worlds."""
+    from tasks.tracking.policy import load_tracker
+
+    loaded = load_tracker(args.tracker, clips[:4], args.num_worlds, args.device, random_start=False, hard_motion_sampling=False)
+    sim = loaded.env.sim
+    targets = sim.pd_target.clone()
+    for _ in range(20):  # graph captured, solver warm
+        sim.step(targets)
+    torch.cuda.synchronize() if sim.torch_device.type == "cuda" else None
+    start = time.perf_counter()
+    for _ in range(args.bare_steps):
+        sim.step(targets)
+    torch.cuda.synchronize() if sim.torch_device.type == "cuda" else None
+    return args.num_worlds * args.bare_steps / (time.perf_counter() - start)
+
+
+def run(args: DemoScaleArgs) -> dict:
+    import shutil
+
+    from tasks.tracking.demos import DemoJobConfig
+    from tasks.tracking.rl_demos import generate_demos_rl
+
+    device = torch.device(args.device)
+    start = time.perf_counter()
+    clips = synthetic_clips(args.clips, args.min_s, args.max_s, args.seed)
+    clip_s = time.perf_counter() - start
+    pair_steps = args.attempts * sum(c.num_frames - 1 for c in clips)
+    config = DemoJobConfig(attempts=args.attempts, seed=args.seed, shard_steps=args.shard_steps, **({"threshold_m": 1e9} if args.keep_all else {}))
+    shutil.rmtree(args.out, ignore_errors=True)
+    result = {"date": date.today().isoformat(), "card": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
+              "command": "python -m benchmarks.demo_scale " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in dataclasses.asdict(args).items() if k != "json"),
+              "clips": args.clips, "attempts": args.attempts, "num_worlds": args.num_worlds, "clip_seconds": [args.min_s, args.max_s],
+              "hours_of_clips": sum(c.duration_s for c in clips) / 3600, "pair_steps": pair_steps, "keep_all": args.keep_all,
+              "synthetic_clip_build_s": clip_s, "target_s": 600, "finished": False}  # fmt: skip
+    attempts_total = args.clips * args.attempts
+    done = {"attempts": 0, "steps": 0}
+    frames = {c.name: c.num_frames for c in clips}
+    job_start = time.perf_counter()
+
+    def report(final: bool = False) -> None:
+        elapsed = time.perf_counter() - job_start
+        result.update({"job_s": elapsed, "attempts_done": done["attempts"], "pair_steps_done": done["steps"],
+                       "job_pair_steps_per_s": done["steps"] / max(elapsed, 1e-9), "gb_written": _folder_gb(args.out) if args.out.exists() else 0.0,
+                       "gpu_memory": _gpu_memory(device), "finished": final})  # fmt: skip
+        if args.json is not None:
+            atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
+
+    def progress(key: str, kept_items: int) -> None:
+        done["attempts"] += 1
+        done["steps"] += frames[key.rsplit("#", 1)[0]] - 1
+        if done["attempts"] % args.num_worlds == 0:
+            report()
+            print(f"{done['attempts']}/{attempts_total} attempts, {result['job_s']:.0f} s, {result['job_pair_steps_per_s']:.0f} pair steps/s", flush=True)
+
+    generate_demos_rl(clips, args.out, config, args.tracker, device=args.device, num_worlds=args.num_worlds, action_noise=1.0, progress=progress)
+    report(final=True)
+    gc.collect()
+    bare = _bare_rate(args, clips)
+    result.update({"bare_sim_pair_steps_per_s": bare, "share_of_bare": result["job_pair_steps_per_s"] / bare, "target_share_of_bare": 0.75})
+    print(json.dumps(result, indent=2))
+    if args.json is not None:
+        atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    import tyro
+
+    run(tyro.cli(DemoScaleArgs))
