@@ -231,6 +231,28 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     assert not (tmp_path / "bad").exists()
 
 
+def test_staggered_rl_attempts_start_inside_the_clip_at_its_reference_state(tmp_path, short_clips):
+    from tasks.tracking.demos import DemoJobConfig
+    from tasks.tracking.rl_demos import generate_demos_rl, start_frame
+
+    checkpoint = ROOT / "assets" / "tracker" / "in_progress" / "tracker.pt"
+    config = DemoJobConfig(attempts=2, min_window_s=0.1, margin_s=0.0, shard_steps=20)
+    assert [start_frame(short_clips[0], a, config, True) for a in (0, 1)] == [0, 3]  # 10 frames, 3 kept at least
+    generate_demos_rl(short_clips, tmp_path / "staggered", config, checkpoint, "cpu", num_worlds=4, staggered_starts=True)
+    dataset = DemoDataset(tmp_path / "staggered")
+    assert dataset.manifest["config"]["staggered_starts"] is True and dataset.verify() == []
+    by_clip = {clip.name: clip for clip in short_clips}
+    late = [(record, arrays) for record, arrays in dataset.items() if record["attempt"] == 1]
+    assert late, "the late attempts kept nothing"
+    for record, arrays in late:
+        assert record["start_frame"] == 3 and arrays["reference_frame"][0] == 3
+        clip = by_clip[record["clip"]]
+        # The attempt began at the reference state of its first frame (both partners, hinges exact).
+        np.testing.assert_allclose(arrays["joint_angles"][0], clip.joint_angles[:, 3], atol=1e-5)
+    with pytest.raises(ValueError, match="another config"):  # the setting is part of the job
+        generate_demos_rl(short_clips, tmp_path / "staggered", config, checkpoint, "cpu", num_worlds=4)
+
+
 def test_sigkill_at_five_points_then_rerun_gives_the_uninterrupted_dataset(tmp_path, short_clips):
     import os
     import signal

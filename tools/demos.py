@@ -32,6 +32,9 @@ class DemosGenerateArgs:
     """the RL tracker's (clip, attempt) pairs simulated at once"""
     action_noise: float = 1.0
     """the RL tracker's exploration: actions are mean + action_noise * its std * N(0, 1)"""
+    staggered_starts: bool = False
+    """the RL tracker's attempts start spread over each clip (attempt a of A at a/A of the way in)
+    instead of all at its first frame: demonstrations from the whole clip from a tracker that holds a pair only briefly"""
     out: Path = Path("outputs/demos")
     """dataset folder (manifest.json and shards)"""
     samples: int = 128
@@ -53,6 +56,8 @@ class DemosGenerateArgs:
             raise ValueError(f"--action-noise must be non-negative, got {self.action_noise:g}")
         if self.tracker != "sampling":
             checks.existing_file("--tracker", Path(self.tracker))
+        elif self.staggered_starts:
+            raise ValueError("--staggered-starts is for an RL tracker checkpoint (--tracker tracker.pt); the sampling tracker starts every attempt at frame 0")
         checks.usable_device("--device", self.device)
         checks.at_least("--threads", self.threads, 1)
         self.job.check()
@@ -61,7 +66,6 @@ class DemosGenerateArgs:
             raise ValueError(f"--rank {rank} must be in [0, --world-size {world_size})")
         if not self.motions and not self.builtin:
             raise ValueError("nothing to track: give --motions or --builtin")
-
 
     def partition(self) -> tuple[int, int]:
         import os
@@ -98,7 +102,7 @@ def run_demos_generate(args: DemosGenerateArgs) -> int:
             from tasks.tracking.rl_demos import generate_demos_rl
 
             writer = generate_demos_rl(clips, args.out, args.job, Path(args.tracker), args.device, args.num_worlds, args.action_noise,
-                                       progress=progress, rank=rank, world_size=world_size)  # fmt: skip
+                                       progress=progress, rank=rank, world_size=world_size, staggered_starts=args.staggered_starts)  # fmt: skip
     if writer.dropped:
         print(f"rewrote damaged shards: {', '.join(writer.dropped)}")
     if world_size > 1:

@@ -5,9 +5,13 @@ a chunk runs in one batched rollout of the tracker from every clip's first frame
 fills its spare worlds with repeats whose results are dropped). Attempts differ by the policy's
 exploration: each action is the actor's mean plus ``action_noise`` times its learned std times a
 Gaussian draw, from a generator seeded by the job seed and the chunk, so a chunk rerun after a
-kill reproduces itself and its shards. The initial state is the clip's first reference frame,
-not perturbed. What is kept follows ``kept_window`` as for the sampling tracker, and every
-kept item records the simulated states before each step and the PD targets applied at it.
+kill reproduces itself and its shards. An attempt starts from a reference frame, not perturbed:
+the clip's first, or with ``staggered_starts`` attempt a of A starts a/A of the way into the clip
+(leaving room for the shortest kept window), so that a tracker that holds a pair for a second or
+two still yields demonstrations from the whole clip. What is kept follows ``kept_window`` as for
+the sampling tracker, and every kept item records the simulated states before each step and the
+PD targets applied at it. A chunk stops once every world in it has left the reference or reached
+its clip's end: nothing later could be kept.
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ def generate_demos_rl(
     stop_after_chunks: int | None = None,
     rank: int = 0,
     world_size: int = 1,
+    staggered_starts: bool = False,
 ) -> DemoWriter:
     """Track every (clip, attempt) not yet in ``out`` with the RL tracker and write what it keeps
     (arguments as ``generate_demos``; ``stop_after_chunks`` ends early as a kill would)."""
@@ -54,16 +59,17 @@ def generate_demos_rl(
         raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
     saved = read_checkpoint(checkpoint)  # refuses a file of another format with a clear error
     job = {"job": dataclasses.asdict(config), "tracker_source": "rl", "action_noise": action_noise, "num_worlds": num_worlds,
-           "fps": clips[0].fps if clips else 30.0}  # fmt: skip
+           "fps": clips[0].fps if clips else 30.0, **({"staggered_starts": True} if staggered_starts else {})}  # fmt: skip
     if world_size > 1:
         job["partition"] = {"rank": rank, "world_size": world_size}
         clips, out = clips[rank::world_size], Path(out) / RANK_FOLDER.format(rank)
     writer = DemoWriter(out, job, rl_tracker_identity(checkpoint), [clip.name for clip in clips], config.shard_steps)
     done = writer.attempts_done()
-    # Clips of similar length share a chunk: a chunk runs as long as its longest clip, so mixing
-    # 3 s and 10 s clips would leave a third of the worlds idle. The order is fixed by the clips alone.
-    by_length = sorted(range(len(clips)), key=lambda c: (clips[c].num_frames, c))
-    attempts = [(c, a) for c in by_length for a in range(config.attempts)]
+    # Attempts of similar length share a chunk: a chunk runs as long as its longest attempt, so
+    # mixing 3 s and 10 s clips would leave a third of the worlds idle. The order is fixed by the clips alone.
+    starts = [[start_frame(clip, a, config, staggered_starts) for a in range(config.attempts)] for clip in clips]
+    attempts = sorted(((c, a) for c in range(len(clips)) for a in range(config.attempts)),
+                      key=lambda pair: (clips[pair[0]].num_frames - starts[pair[0]][pair[1]], pair))  # fmt: skip
     chunks = [attempts[i : i + num_worlds] for i in range(0, len(attempts), num_worlds)]
     todo = [(i, chunk) for i, chunk in enumerate(chunks) if not all(f"{clips[c].name}#{a}" in done for c, a in chunk)]
     if not todo:
@@ -78,12 +84,14 @@ def generate_demos_rl(
     for ran, (chunk_index, chunk) in enumerate(todo):
         if stop_after_chunks is not None and ran == stop_after_chunks:
             return writer
-        recorded = _run_chunk(env, vec_env, actor, std, clips, chunk, worlds, action_noise, config.seed * 1_000_003 + chunk_index)
+        chunk_starts = [starts[c][a] for c, a in chunk]
+        recorded = _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, config.threshold_m,
+                              config.seed * 1_000_003 + chunk_index)  # fmt: skip
         for world, (c, a) in enumerate(chunk):  # in the job's order
             key = f"{clips[c].name}#{a}"
             if key in done:
                 continue
-            items = _kept_items(clips[c], a, {k: v[:, world] for k, v in recorded.items()}, config)
+            items = _kept_items(clips[c], a, starts[c][a], {k: v[:, world] for k, v in recorded.items()}, config)
             writer.add_attempt(key, items)
             if progress is not None:
                 progress(key, len(items))
@@ -91,19 +99,37 @@ def generate_demos_rl(
     return writer
 
 
+def start_frame(clip: InteractionClip, attempt: int, config: DemoJobConfig, staggered: bool) -> int:
+    """The reference frame an attempt starts from: 0, or a/A of the way into the frames that leave
+    the shortest kept window (and its margin) before the clip's end."""
+    if not staggered:
+        return 0
+    room = clip.num_frames - 1 - int(round((config.min_window_s + config.margin_s) * clip.fps))
+    return max(0, room) * attempt // config.attempts
+
+
+STOP_CHECK_STEPS = 15
+"""steps between the chunk's checks whether every world is done (each check waits for the device)"""
+
+
 @torch.inference_mode()
-def _run_chunk(env, vec_env, actor, std, clips, chunk, worlds, action_noise, seed) -> dict[str, np.ndarray]:
+def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, threshold_m, seed) -> dict[str, np.ndarray]:
     """Arrays (T, W, ...) of one chunk's batched rollout; states before each step, the PD targets
-    applied at it, and the per-frame distance to the reference (T + 1, W, 2)."""
+    applied at it, and the per-frame distance to the reference (T + 1, W, 2). T is the longest
+    attempt's steps, or fewer once every world has left the reference or ended its clip."""
     device = env.device
     clip_ids = [c for c, _ in chunk] + [chunk[-1][0]] * (worlds - len(chunk))
-    steps = max(clips[c].num_frames for c in clip_ids) - 1
+    first = list(chunk_starts) + [chunk_starts[-1]] * (worlds - len(chunk))
+    frames_left = torch.as_tensor([clips[c].num_frames - f for c, f in zip(clip_ids, first)], device=device)
+    steps = int(frames_left.max()) - 1
     generator = torch.Generator(device=device).manual_seed(seed)
-    obs = env.start_clips(torch.as_tensor(clip_ids, device=device))
+    times = torch.as_tensor([f / clips[c].fps for c, f in zip(clip_ids, first)], dtype=torch.float32, device=device)
+    obs = env.start_clips(torch.as_tensor(clip_ids, device=device), times)
     sim = env.sim
     buffers = {name: [] for name in RECORDED}
     distance = [torch.zeros(worlds, 2, device=device)]
-    for _ in range(steps):  # over time
+    left_reference = torch.zeros(worlds, dtype=torch.bool, device=device)
+    for step in range(steps):  # over time
         state = {"root_pos_w": sim.root_pos_w, "root_quat_w": sim.root_quat_w, "root_lin_vel_w": sim.body_lin_vel_w[:, :, 0],
                  "root_ang_vel_w": sim.body_ang_vel_w[:, :, 0], "joint_angles": sim.joint_angles, "joint_velocities": sim.joint_velocities}  # fmt: skip
         for name, value in state.items():
@@ -114,19 +140,24 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, worlds, action_noise, see
         buffers["pd_targets"].append(sim.pd_target.clone())
         error = (sim.body_pos_w - env.reference(0).body_pos_w)[:, :, SUCCESS_BODIES].norm(dim=-1).mean(-1)
         distance.append(error)
+        left_reference |= (error >= threshold_m).any(-1)
+        if (step + 1) % STOP_CHECK_STEPS == 0 and bool((left_reference | (step + 2 >= frames_left)).all()):
+            break
     arrays = {name: torch.stack(values).cpu().numpy() for name, values in buffers.items()}
     arrays["distance"] = torch.stack(distance).cpu().numpy()
     return arrays
 
 
-def _kept_items(clip: InteractionClip, attempt: int, arrays: dict[str, np.ndarray], config: DemoJobConfig) -> list[DemoItem]:
-    frames = clip.num_frames
+def _kept_items(clip: InteractionClip, attempt: int, first: int, arrays: dict[str, np.ndarray], config: DemoJobConfig) -> list[DemoItem]:
+    """The item an attempt started at reference frame ``first`` keeps (none or one); arrays[k][i]
+    belongs to frame first + i."""
+    frames = clip.num_frames - first
     window = kept_window(arrays["distance"][:frames], clip.fps, config)
     if window is None:
         return []
     start, end = window
     distance = arrays["distance"][start:end]
     steps = {name: np.ascontiguousarray(arrays[name][start:end], dtype=np.float32) for name in RECORDED}
-    steps[REFERENCE_FRAME] = np.arange(start, end, dtype=np.int32)
-    quality = {"mean_distance_m": float(distance.mean()), "max_distance_m": float(distance.max()), "full_clip": end == frames - 1}
-    return [DemoItem(clip.name, attempt, start, steps, quality)]
+    steps[REFERENCE_FRAME] = np.arange(first + start, first + end, dtype=np.int32)
+    quality = {"mean_distance_m": float(distance.mean()), "max_distance_m": float(distance.max()), "full_clip": first == 0 and end == frames - 1}
+    return [DemoItem(clip.name, attempt, first + start, steps, quality)]
