@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -81,12 +82,8 @@ def generate_demos_rl(
     std_key = next(k for k in saved["actor_state_dict"] if k.startswith("distribution.") and "std" in k)
     std = saved["actor_state_dict"][std_key].float().to(env.device)
     std = std.exp() if "log_std" in std_key else std
-    for ran, (chunk_index, chunk) in enumerate(todo):
-        if stop_after_chunks is not None and ran == stop_after_chunks:
-            return writer
-        chunk_starts = [starts[c][a] for c, a in chunk]
-        recorded = _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, config.threshold_m,
-                              config.seed * 1_000_003 + chunk_index)  # fmt: skip
+
+    def keep(chunk, recorded) -> None:
         for world, (c, a) in enumerate(chunk):  # in the job's order
             key = f"{clips[c].name}#{a}"
             if key in done:
@@ -95,7 +92,25 @@ def generate_demos_rl(
             writer.add_attempt(key, items)
             if progress is not None:
                 progress(key, len(items))
-    writer.close()
+
+    # One writer thread: a chunk's items are cut, checked, hashed and written while the next chunk
+    # simulates (on a GPU that host work is about as long as the chunk itself). Chunks are written
+    # in order, so the shards are those of a job without the thread.
+    with ThreadPoolExecutor(max_workers=1) as background:
+        pending = None
+        for ran, (chunk_index, chunk) in enumerate(todo):
+            if stop_after_chunks is not None and ran == stop_after_chunks:
+                break
+            chunk_starts = [starts[c][a] for c, a in chunk]
+            recorded = _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, config.threshold_m,
+                                  config.seed * 1_000_003 + chunk_index)  # fmt: skip
+            if pending is not None:
+                pending.result()  # raises what the writer raised
+            pending = background.submit(keep, chunk, recorded)
+        if pending is not None:
+            pending.result()
+    if stop_after_chunks is None or len(todo) <= stop_after_chunks:
+        writer.close()
     return writer
 
 
