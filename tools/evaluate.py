@@ -216,14 +216,18 @@ def run_report(args: ReportArgs) -> int:
     table = report_table(results)
     atomic_write_text(args.out / "table.md", table)
     columns = [(key, title) for key, title, _ in REPORT_COLUMNS if any(r["summary"].get(key) is not None for r in results)]
-    figure, axes = plt.subplots(1, len(columns), figsize=(2.6 * len(columns), 3.2), squeeze=False)
+    per_row = min(3, len(columns))
+    grid_rows = -(-len(columns) // per_row)
+    width = max(3.0, 0.28 * len(results) + 1.0)  # room for every method's label
+    figure, axes = plt.subplots(grid_rows, per_row, figsize=(width * per_row, 3.4 * grid_rows), squeeze=False)
     names = [r["method"] for r in results]
-    for axis, (key, title) in zip(axes[0], columns):
-        axis.bar(
-            range(len(results)), [r["summary"].get(key) or 0.0 for r in results], color=[f"C{i}" for i in range(len(results))]
-        )
+    colors = plt.get_cmap("tab20").colors
+    for axis, (key, title) in zip(axes.flat, columns):
+        axis.bar(range(len(results)), [r["summary"].get(key) or 0.0 for r in results], color=[colors[i % len(colors)] for i in range(len(results))])
         axis.set_title(title, fontsize=9)
         axis.set_xticks(range(len(results)), names, rotation=60, ha="right", fontsize=7)
+    for axis in list(axes.flat)[len(columns):]:
+        axis.set_visible(False)
     figure.tight_layout()
     figure.savefig(args.out / "metrics.png", dpi=120)
     plt.close(figure)
