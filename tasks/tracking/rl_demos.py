@@ -1,8 +1,8 @@
 """Demonstrations from the RL tracker: many (clip, attempt) pairs at once, one per world.
 
-The (clip, attempt) pairs of the job, ordered by clip length, are cut into chunks of ``num_worlds``;
-a chunk runs in one batched rollout of the tracker from every clip's first frame (the last chunk
-fills its spare worlds with repeats whose results are dropped). Attempts differ by the policy's
+The (clip, attempt) pairs of the job, ordered by how many frames each attempt covers, are cut into
+chunks of ``num_worlds``; a chunk runs in one batched rollout of the tracker from every attempt's
+start frame (the last chunk fills its spare worlds with repeats whose results are dropped). Attempts differ by the policy's
 exploration: each action is the actor's mean plus ``action_noise`` times its learned std times a
 Gaussian draw, from a generator seeded by the job seed and the chunk, so a chunk rerun after a
 kill reproduces itself and its shards. An attempt starts from a reference frame, not perturbed:
@@ -94,8 +94,8 @@ def generate_demos_rl(
                 progress(key, len(items))
 
     # One writer thread: a chunk's items are cut, checked, hashed and written while the next chunk
-    # simulates (on a GPU that host work is about as long as the chunk itself). Chunks are written
-    # in order, so the shards are those of a job without the thread.
+    # simulates, so the device does not wait for the disk. Chunks are written in order, so the
+    # shards are those of a job without the thread.
     with ThreadPoolExecutor(max_workers=1) as background:
         pending = None
         for ran, (chunk_index, chunk) in enumerate(todo):
