@@ -104,6 +104,7 @@ def run_batched(args: ReactionSpeedArgs) -> dict:
 
     base = builtin_clips()
     results = {}
+    card = torch.cuda.get_device_name() if args.device.startswith("cuda") else _cpu_name()
     for pairs in args.pairs:
         clips = [base[i % len(base)] for i in range(pairs)]
         sim = PairedSimulation(SimConfig(num_worlds=pairs, device=args.device, check_inputs=False))
@@ -132,13 +133,17 @@ def run_batched(args: ReactionSpeedArgs) -> dict:
             "share_of_bare": react_rate / bare_rate,
         }
         del env, sim
-    card = torch.cuda.get_device_name() if args.device.startswith("cuda") else _cpu_name()
+        if args.json is not None:  # each size as it finishes: a run cut short keeps what it measured
+            atomic_write_text(args.json, json.dumps({"device": args.device, "card": card, "per_pairs": results, "finished": False}, indent=2) + "\n")
     return {"device": args.device, "card": card, "per_pairs": results, "target_share_of_bare": 0.8}
 
 
 def run(args: ReactionSpeedArgs) -> dict:
     result = run_cpu(args) if args.device == "cpu" and not args.batched else run_batched(args)
-    result.update({"date": date.today().isoformat(), "command": f"python -m benchmarks.reaction_speed --device {args.device}"})
+    command = f"python -m benchmarks.reaction_speed --device {args.device} --steps {args.steps}"
+    if args.device != "cpu" or args.batched:
+        command += f"{' --batched' if args.batched else ''} --pairs {' '.join(map(str, args.pairs))}"
+    result.update({"date": date.today().isoformat(), "command": command})
     print(json.dumps(result, indent=2))
     if args.json is not None:
         atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
