@@ -9,7 +9,8 @@ Methods (a row is skipped, with a line saying so, where its checkpoint is missin
 - ours: REACTORS/main/reactor.pt (all stages, IGSL included); ours_no_igsl: its policy stage;
 - the ablations of `python -m benchmarks.reactor_ablations` (REACTORS/NAME/reactor.pt, trained up
   to the policy stage, so they compare with ours_no_igsl);
-- ours_rl_demos: --rl-reactors/main/reactor.pt, the pipeline on the RL tracker's demonstrations;
+- ours_<NAME> for each --other-demos NAME=DIR: DIR/main/reactor.pt, the pipeline on other
+  demonstrations (by default the RL tracker's, from first frames and with staggered starts);
 - kinematic (the transformer predictor) and insactor (its predictions tracked by --tracker), each
   also trained on noisy poses (--noisy-kinematic, `train kinematic-baseline --pose-noise`).
 The evaluation runs on the built-in interactions too; ``--jobs`` processes share the cores, so fps
@@ -18,6 +19,7 @@ is measured with that many evaluations running at once.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -33,7 +35,8 @@ class ReactionTableArgs:
     motions: tuple[Path, ...] = (Path("outputs/salsa/60_10.npz"), Path("outputs/salsa/60_11.npz"))
     """held-out clips (the built-in interactions are added)"""
     reactors: Path = Path("runs/reactor")
-    rl_reactors: Path = Path("runs/reactor_rl")
+    other_demos: tuple[str, ...] = ("rl_demos=runs/reactor_rl", "rl_staggered_demos=runs/reactor_rl_staggered")
+    """NAME=DIR: reactors trained (reactor_ablations --part main) on other demonstrations"""
     kinematic: Path = Path("assets/eval/kinematic_baseline.pt")
     noisy_kinematic: Path = Path("runs/eval_models")
     """folder of kinematic_noise_<level>.pt"""
@@ -50,8 +53,10 @@ def rows(args: ReactionTableArgs) -> list[tuple[str, list[str], Path]]:
     for name in ABLATION_ROWS:
         path = args.reactors / name / "reactor.pt"
         listed.append((name, ["--reactor", str(path)], path))
-    path = args.rl_reactors / "main" / "reactor.pt"
-    listed.append(("ours_rl_demos", ["--reactor", str(path)], path))
+    for entry in args.other_demos:
+        name, _, folder = entry.partition("=")
+        path = Path(folder) / "main" / "reactor.pt"
+        listed.append((f"ours_{name}", ["--reactor", str(path)], path))
     kinematic = [("", args.kinematic)] + [(f"_noise_{level}", args.noisy_kinematic / f"kinematic_noise_{level}.pt") for level in NOISE_LEVELS]
     for suffix, path in kinematic:
         listed.append((f"kinematic{suffix}", ["--kinematic", str(path)], path))
@@ -72,8 +77,10 @@ def run(args: ReactionTableArgs) -> int:
         name, extra = row
         command = [sys.executable, "-m", "tools.cli", "eval", "reactor", "--motions", *map(str, args.motions), "--builtin",
                    *extra, "--name", name, "--json", str(args.out / f"{name}.json")]  # fmt: skip
+        # Parallel evaluations each get one Torch thread: oversubscribed cores would distort fps.
+        env = {**os.environ, "OMP_NUM_THREADS": "1"} if args.jobs > 1 else None
         with open(args.out / f"{name}.log", "w") as log:
-            code = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT).returncode
+            code = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env).returncode
         print(f"{name}: {'done' if code == 0 else f'failed (see {args.out / name}.log)'}", flush=True)
         return name, code
 
