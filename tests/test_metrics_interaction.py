@@ -10,7 +10,7 @@ import torch
 from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.metrics.interaction import diversity, frechet_distance, ground_distance_mm, interpenetration
-from reaction.metrics.motion import fall_frame
+from reaction.metrics.motion import FOOT_BODIES, fall_frame, foot_skating_ratio
 
 
 def test_a_still_body_floating_5_cm_has_a_ground_distance_of_50_mm():
@@ -80,3 +80,19 @@ def test_a_rollout_with_a_fall_counts_one_fall():
     falling[70:75, 0, 2] = 0.5  # bouncing back up for a moment is not a second fall
     assert fall_frame(falling) is not None
     assert sum(fall_frame(trajectory) is not None for trajectory in (standing, falling)) == 1
+
+
+def test_a_foot_sliding_on_the_floor_skates_and_a_lifted_or_planted_one_does_not():
+    fps = 30.0
+    frames = np.zeros((31, 24, 3))
+    frames[:, FOOT_BODIES, 2] = 0.016  # toes on the floor, as when standing
+    assert foot_skating_ratio(frames, fps) == 0.0
+    sliding = frames.copy()
+    sliding[:, FOOT_BODIES[0], 0] = np.arange(31) * 1.0 / fps  # 1 m/s along the floor
+    assert foot_skating_ratio(sliding, fps) == 1.0
+    swinging = sliding.copy()
+    swinging[:, FOOT_BODIES[0], 2] = 0.2  # the same motion 20 cm up is a step, not a skid
+    assert foot_skating_ratio(swinging, fps) == 0.0
+    slow = frames.copy()
+    slow[:, FOOT_BODIES[1], 1] = np.arange(31) * 0.2 / fps  # 0.2 m/s: under GMD's 2.5 cm per frame at 20 fps
+    assert foot_skating_ratio(slow, fps) == 0.0

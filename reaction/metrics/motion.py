@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from reaction.humanoid import skeleton as sk
+
 FALL_PELVIS_HEIGHT_M = 0.4
 """a human whose pelvis is below this has fallen (standing: about 0.93 m; a deep squat stays above)"""
 
@@ -34,3 +36,20 @@ def partner_distance(body_pos_a: np.ndarray, body_pos_b: np.ndarray) -> np.ndarr
 def mpjpe_mm(body_pos_w: np.ndarray, ref_body_pos_w: np.ndarray) -> float:
     """Mean per-joint position error in the world (G-MPJPE), mm."""
     return float(1000.0 * np.linalg.norm(body_pos_w - ref_body_pos_w, axis=-1).mean())
+
+
+FOOT_BODIES = tuple(sk.BODY_NAMES.index(name) for name in ("L_Toe", "R_Toe"))
+"""the bodies whose skidding counts (toe origins: 1.6 cm above the floor when standing)"""
+
+
+def foot_skating_ratio(body_pos_w: np.ndarray, fps: float, contact_height_m: float = 0.05, skid_speed_m_s: float = 0.5) -> float:
+    """Share of frame steps in which a foot skids: its toe within ``contact_height_m`` of the floor
+    at both ends of the step while moving horizontally faster than ``skid_speed_m_s``. The defaults
+    are the foot-skating ratio of GMD (Karunratanakul et al. 2023): 2.5 cm per frame at 20 fps
+    while within 5 cm of the ground."""
+    if body_pos_w.shape[0] < 2:
+        return 0.0
+    toes = body_pos_w[:, FOOT_BODIES]  # (T, 2, 3)
+    speed = np.linalg.norm(np.diff(toes[..., :2], axis=0), axis=-1) * fps  # (T - 1, 2)
+    low = (toes[1:, :, 2] < contact_height_m) & (toes[:-1, :, 2] < contact_height_m)
+    return float((low & (speed > skid_speed_m_s)).any(-1).mean())

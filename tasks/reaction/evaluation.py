@@ -15,7 +15,7 @@ import torch
 from reaction.humanoid.geometry import collision_capsules_b, collision_points_b
 from reaction.metrics.features import MotionEncoder, motion_features, reaction_windows
 from reaction.metrics.interaction import diversity, frechet_distance, ground_distance_mm, interpenetration
-from reaction.metrics.motion import fall_frame, mean_jerk, mpjpe_mm
+from reaction.metrics.motion import fall_frame, foot_skating_ratio, mean_jerk, mpjpe_mm
 from reaction.motion.clip import InteractionClip
 
 DIVERSITY_PAIRS = 300
@@ -49,6 +49,7 @@ def score_rollouts(method: str, rollouts: list[InteractionClip], references: lis
             "reactor_fell": fell is not None, "standing_s": (frames if fell is None else fell) / rollout.fps,
             "mpjpe_mm": mpjpe_mm(pos[reactor], reference.body_pos_w[reactor, :frames]),
             "jerk_m_per_s3": mean_jerk(pos[reactor], rollout.fps),
+            "foot_skating": foot_skating_ratio(pos[reactor], rollout.fps),
         }  # fmt: skip
         generated.append(reaction_windows(pos, quat, actor_index, WINDOW_STRIDE_FRAMES))
         real.append(reaction_windows(reference.body_pos_w[:, :frames], reference.body_quat_w[:, :frames], actor_index, WINDOW_STRIDE_FRAMES))
@@ -62,6 +63,7 @@ def score_rollouts(method: str, rollouts: list[InteractionClip], references: lis
         "id_mm": float(np.mean([v["id_mm"] for v in values])), "fall_rate": float(np.mean([v["reactor_fell"] for v in values])),
         "standing_s": float(np.mean([v["standing_s"] for v in values])),
         "mpjpe_mm": float(np.mean([v["mpjpe_mm"] for v in values])), "jerk_m_per_s3": float(np.mean([v["jerk_m_per_s3"] for v in values])),
+        "foot_skating": float(np.mean([v["foot_skating"] for v in values])),
         "fps": None if speed is None else speed.get("fps"),
     }  # fmt: skip
     return {"method": method, "encoder": encoder_version, "summary": summary, "clips": per_clip, "speed": speed or {}}
@@ -86,7 +88,7 @@ def seeded_feature_scores(generated: np.ndarray, real: np.ndarray, seeds: int = 
 
 
 REPORT_COLUMNS = (("fvd", "FVD", "{:.2f}"), ("diversity", "Div", "{:.2f}"), ("gd_mm", "GD (mm)", "{:.1f}"), ("iv_cm3", "IV (cm^3)", "{:.2f}"),
-                  ("id_mm", "ID (mm)", "{:.1f}"), ("fall_rate", "falls", "{:.0%}"), ("standing_s", "up (s)", "{:.1f}"), ("mpjpe_mm", "MPJPE (mm)", "{:.0f}"), ("fps", "fps", "{:.0f}"))  # fmt: skip
+                  ("id_mm", "ID (mm)", "{:.1f}"), ("fall_rate", "falls", "{:.0%}"), ("standing_s", "up (s)", "{:.1f}"), ("mpjpe_mm", "MPJPE (mm)", "{:.0f}"), ("foot_skating", "skate", "{:.0%}"), ("fps", "fps", "{:.0f}"))  # fmt: skip
 
 
 def report_table(results: list[dict]) -> str:
