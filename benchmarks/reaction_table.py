@@ -13,8 +13,9 @@ Methods (a row is skipped, with a line saying so, where its checkpoint is missin
   demonstrations (by default the RL tracker's, from first frames and with staggered starts);
 - kinematic (the transformer predictor) and insactor (its predictions tracked by --tracker), each
   also trained on noisy poses (--noisy-kinematic, `train kinematic-baseline --pose-noise`).
-The evaluation runs on the built-in interactions too; ``--jobs`` processes share the cores, so fps
-is measured with that many evaluations running at once.
+The evaluation runs on the built-in interactions too, every method from --seeds perturbed first
+frames (the InsActor-style rows from --insactor-seeds); ``--jobs`` processes share the cores, one
+Torch thread each, so fps is measured with that many evaluations running at once.
 """
 
 from __future__ import annotations
@@ -43,6 +44,11 @@ class ReactionTableArgs:
     tracker: Path = Path("assets/tracker/in_progress/tracker.pt")
     out: Path = Path("runs/eval_table")
     jobs: int = 2
+    seeds: int = 10
+    """rollout seeds per clip (`eval reactor --seeds`), each from a perturbed first frame"""
+    insactor_seeds: int = 3
+    """seeds of the InsActor-style rows, whose tracker runs on the Warp CPU device (about 20 fps)"""
+    initial_noise_rad: float = 0.01
 
 
 def rows(args: ReactionTableArgs) -> list[tuple[str, list[str], Path]]:
@@ -75,8 +81,10 @@ def run(args: ReactionTableArgs) -> int:
 
     def evaluate(row: tuple[str, list[str]]) -> tuple[str, int]:
         name, extra = row
+        seeds = 1 if name == "real" else args.insactor_seeds if name.startswith("insactor") else args.seeds
         command = [sys.executable, "-m", "tools.cli", "eval", "reactor", "--motions", *map(str, args.motions), "--builtin",
-                   *extra, "--name", name, "--json", str(args.out / f"{name}.json")]  # fmt: skip
+                   *extra, "--name", name, "--json", str(args.out / f"{name}.json"), "--seeds", str(seeds),
+                   "--initial-noise-rad", str(args.initial_noise_rad)]  # fmt: skip
         # Parallel evaluations each get one Torch thread: oversubscribed cores would distort fps.
         env = {**os.environ, "OMP_NUM_THREADS": "1"} if args.jobs > 1 else None
         with open(args.out / f"{name}.log", "w") as log:

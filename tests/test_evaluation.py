@@ -61,6 +61,20 @@ def test_fvd_and_diversity_over_seeds_draw_windows_and_are_reproducible():
     assert seeded_feature_scores(real[:1], real)["fvd"] is None
 
 
+def test_a_perturbed_start_changes_only_the_first_frame():
+    import numpy as np
+
+    from reaction.motion.procedural import high_five
+    from tasks.reaction.evaluation import perturbed_start
+
+    clip = high_five()
+    a, b = perturbed_start(clip, 0.01, seed=0), perturbed_start(clip, 0.01, seed=1)
+    np.testing.assert_array_equal(a.joint_angles[:, 1:], clip.joint_angles[:, 1:])
+    assert 0.005 < np.abs(a.joint_angles[:, 0] - clip.joint_angles[:, 0]).mean() < 0.02
+    assert not np.array_equal(a.joint_angles[:, 0], b.joint_angles[:, 0])
+    np.testing.assert_array_equal(perturbed_start(clip, 0.01, seed=0).joint_angles, a.joint_angles)
+
+
 def test_the_report_plots_fvd_over_training_noise_per_family(tmp_path):
     runs = []
     for method, noise, fvd in (("ours", 0.0, 1.0), ("ours_n1", 0.01, 1.2), ("insactor", 0.0, 2.0), ("insactor_n1", 0.01, 3.0)):
@@ -92,6 +106,15 @@ def test_the_kinematic_baseline_predicts_online_and_is_scored_like_any_method(en
     assert main(["eval", "reactor", "--kinematic", str(model_path), "--builtin", "--encoder", str(encoder), "--json", str(out)]) == 0
     result = json.loads(out.read_text())
     assert result["summary"]["fps"] > 0 and result["training_pose_noise"] == 0.01  # read back from the checkpoint
+    # Seeded rollouts: each starts from a perturbed first frame; means over seeds, with their std.
+    out = tmp_path / "kinematic_seeds.json"
+    assert main(["eval", "reactor", "--kinematic", str(model_path), "--builtin", "--encoder", str(encoder), "--json", str(out), "--seeds", "2"]) == 0
+    seeded = json.loads(out.read_text())
+    summary = seeded["summary"]
+    assert summary["rollout_seeds"] == 2 and len(seeded["per_seed"]) == 2 and seeded["rollout_noise_rad"] == 0.01
+    assert seeded["per_seed"][0]["mpjpe_mm"] != seeded["per_seed"][1]["mpjpe_mm"]
+    assert summary["mpjpe_mm"] == pytest.approx(np.mean([s["mpjpe_mm"] for s in seeded["per_seed"]])) and summary["mpjpe_mm_std"] > 0
+    assert main(["eval", "reactor", "--real", "--builtin", "--encoder", str(encoder), "--json", str(tmp_path / "x.json"), "--seeds", "2"]) == 1
     # InsActor-style: the prediction tracked in simulation by the committed tracker.
     from pathlib import Path
 

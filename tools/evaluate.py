@@ -102,6 +102,10 @@ class EvalReactorArgs:
     encoder: Path = PACKAGED_ENCODER
     json: Path = Path("outputs/eval_reactor.json")
     actor_index: int = 0
+    seeds: int = 1
+    """rollouts per clip, seed s starting with noise of std --initial-noise-rad on both humans'
+    first-frame hinge angles (1: the recorded first frame, no noise); numbers are means over seeds, with their std"""
+    initial_noise_rad: float = 0.01
 
     def check(self) -> None:
         if not self.motions and not self.builtin:
@@ -115,63 +119,90 @@ class EvalReactorArgs:
             raise ValueError("--tracker tracks the kinematic baseline's predictions: give --kinematic too")
         if not self.encoder.is_file():
             raise FileNotFoundError(f"--encoder {self.encoder}: no such file (`physreaction train motion-encoder` writes one)")
+        checks.at_least("--seeds", self.seeds, 1)
+        checks.at_least("--initial-noise-rad", self.initial_noise_rad, 0.0)
+        if self.seeds > 1 and (self.real or self.rollouts is not None):
+            raise ValueError("--seeds reruns a method from perturbed first frames: not for --real or --rollouts")
 
 
 def run_eval_reactor(args: EvalReactorArgs) -> int:
-    import time
-
     from reaction.metrics.features import load_motion_encoder
-    from reaction.motion.clip import InteractionClip
-    from tasks.reaction.evaluation import score_rollouts
+    from tasks.reaction.evaluation import combine_seeds, perturbed_start, score_rollouts
     from tasks.tracking.clips import load_clips
 
     clips = load_clips(args.motions, args.builtin)
     encoder, version = load_motion_encoder(args.encoder)
-    speed, training_noise = None, None  # the noise on the method's training poses, where it has any
-    if args.real:
-        rollouts, name = clips, args.name or "real"
-    elif args.kinematic is not None:
-        from tasks.reaction.baselines import load_kinematic_baseline, predict_reaction
-
-        model = load_kinematic_baseline(args.kinematic)
-        training_noise = model.config.pose_noise
-        start = time.perf_counter()
-        rollouts = [predict_reaction(model, clip, args.actor_index) for clip in clips]
-        name = args.name or "kinematic baseline"
-        if args.tracker is not None:  # InsActor-style: the prediction becomes the tracker's reference
-            from tasks.tracking.policy import track_clips
-
-            rollouts = track_clips(args.tracker, rollouts, "cpu").recorded
-            name = args.name or "kinematic baseline, tracked"
-        speed = {"fps": sum(c.num_frames - 1 for c in clips) / (time.perf_counter() - start), "device": "cpu"}
-    elif args.rollouts is not None:
-        paths = [args.rollouts / f"{clip.name}_reaction.npz" for clip in clips]
-        missing = [str(p) for p in paths if not p.is_file()]
-        if missing:
-            raise FileNotFoundError(f"no rollouts for: {', '.join(missing)}")
-        rollouts, name = [InteractionClip.load(p) for p in paths], args.name or args.rollouts.name
-    else:
-        from tasks.reaction.session import ReactorSession, react_clip
-        from tasks.reaction.training import load_reactor_policy
-
-        session = ReactorSession.from_checkpoint(args.reactor, actor_index=args.actor_index)
-        training_noise = load_reactor_policy(args.reactor)[1]["config"]["data"]["pose_noise_m"]
-        rollouts, steps, start = [], 0, time.perf_counter()
-        try:
-            for clip in clips:
-                rollouts.append(react_clip(session, clip).clip)
-                steps += clip.num_frames - 1
-        finally:
-            session.close()
-        speed = {"fps": steps / (time.perf_counter() - start), "device": "cpu, one pair (MuJoCo C backend)"}
-        name = args.name or f"reactor ({args.reactor})"
-    result = score_rollouts(name, rollouts, clips, encoder, version, args.actor_index, speed)
+    name, training_noise, react, close = _reaction_method(args)
+    results, frames, seconds = [], 0, 0.0
+    try:
+        for seed in range(args.seeds):
+            inputs = clips if args.seeds == 1 else [perturbed_start(c, args.initial_noise_rad, 1000 * seed + i) for i, c in enumerate(clips)]
+            rollouts, elapsed = react(inputs)
+            frames, seconds = frames + sum(c.num_frames - 1 for c in clips), seconds + elapsed
+            results.append(score_rollouts(name, rollouts, clips, encoder, version, args.actor_index))
+    finally:
+        close()
+    result = combine_seeds(results)
+    if seconds > 0:
+        result["speed"] = {"fps": frames / seconds, "device": "cpu, one pair (MuJoCo C backend)" if args.reactor is not None else "cpu"}
+        result["summary"]["fps"] = result["speed"]["fps"]
     result["clips_evaluated"] = [clip.name for clip in clips]
     result["training_pose_noise"] = training_noise
+    if args.seeds > 1:
+        result["rollout_noise_rad"] = args.initial_noise_rad
     atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
     print(json.dumps(result["summary"], indent=2))
     print(f"wrote {args.json} (encoder {version})")
     return 0
+
+
+def _reaction_method(args: EvalReactorArgs):
+    """(name, training pose noise or None, react(clips) -> (rollouts, seconds), close()) of the
+    method the arguments name; seconds is 0 for what is not generated (recorded clips, rollouts)."""
+    import time
+
+    from reaction.motion.clip import InteractionClip
+
+    if args.real:
+        return args.name or "real", None, lambda clips: (clips, 0.0), lambda: None
+    if args.rollouts is not None:
+
+        def read(clips):
+            paths = [args.rollouts / f"{clip.name}_reaction.npz" for clip in clips]
+            missing = [str(p) for p in paths if not p.is_file()]
+            if missing:
+                raise FileNotFoundError(f"no rollouts for: {', '.join(missing)}")
+            return [InteractionClip.load(p) for p in paths], 0.0
+
+        return args.name or args.rollouts.name, None, read, lambda: None
+    if args.kinematic is not None:
+        from tasks.reaction.baselines import load_kinematic_baseline, predict_reaction
+
+        model = load_kinematic_baseline(args.kinematic)
+
+        def predict(clips):
+            start = time.perf_counter()
+            rollouts = [predict_reaction(model, clip, args.actor_index) for clip in clips]
+            if args.tracker is not None:  # InsActor-style: the prediction becomes the tracker's reference
+                from tasks.tracking.policy import track_clips
+
+                rollouts = track_clips(args.tracker, rollouts, "cpu").recorded
+            return rollouts, time.perf_counter() - start
+
+        default = "kinematic baseline, tracked" if args.tracker is not None else "kinematic baseline"
+        return args.name or default, model.config.pose_noise, predict, lambda: None
+    from tasks.reaction.session import ReactorSession, react_clip
+    from tasks.reaction.training import load_reactor_policy
+
+    session = ReactorSession.from_checkpoint(args.reactor, actor_index=args.actor_index)
+    training_noise = load_reactor_policy(args.reactor)[1]["config"]["data"]["pose_noise_m"]
+
+    def simulate(clips):
+        start = time.perf_counter()
+        rollouts = [react_clip(session, clip).clip for clip in clips]
+        return rollouts, time.perf_counter() - start
+
+    return args.name or f"reactor ({args.reactor})", training_noise, simulate, session.close
 
 
 @dataclass

@@ -9,6 +9,8 @@ recorded clips themselves gives the table's "real" row.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -87,8 +89,39 @@ def seeded_feature_scores(generated: np.ndarray, real: np.ndarray, seeds: int = 
             "fvd_seeds": seeds, "fvd_samples": min(samples, len(generated), len(real)), "diversity_pairs": DIVERSITY_PAIRS}  # fmt: skip
 
 
+def perturbed_start(clip: InteractionClip, noise_rad: float, seed: int) -> InteractionClip:
+    """The clip with Gaussian noise (std ``noise_rad``) on both persons' first-frame hinge angles:
+    where a seeded rollout starts. Later frames, which the actor follows, are the recording's."""
+    angles = clip.joint_angles.copy()
+    angles[:, 0] += np.random.default_rng(seed).normal(0.0, noise_rad, angles[:, 0].shape).astype(angles.dtype)
+    return dataclasses.replace(clip, joint_angles=angles)
+
+
+def combine_seeds(results: list[dict]) -> dict:
+    """One result from the results of several seeds: every summary number is the mean over seeds,
+    with its std over seeds as ``<key>_std`` (for FVD and Div it replaces the std over window
+    draws); per-clip numbers of the first seed; all the seeds' summaries under ``per_seed``."""
+    if len(results) == 1:
+        return results[0]
+    summaries = [r["summary"] for r in results]
+    combined = dict(summaries[0])
+    for key, value in summaries[0].items():
+        values = [s.get(key) for s in summaries]
+        if key.endswith("_std") or not isinstance(value, (int, float)) or isinstance(value, bool) or any(v is None for v in values):
+            continue
+        if key in ("fvd_seeds", "fvd_samples", "diversity_pairs", "windows", "real_windows", "fps"):
+            continue  # settings and counts, the same for every seed (fps: measured over all of them)
+        combined[key], combined[f"{key}_std"] = float(np.mean(values)), float(np.std(values))
+    combined["rollout_seeds"] = len(results)
+    return {**results[0], "summary": combined, "per_seed": summaries}
+
+
 REPORT_COLUMNS = (("fvd", "FVD", "{:.2f}"), ("diversity", "Div", "{:.2f}"), ("gd_mm", "GD (mm)", "{:.1f}"), ("iv_cm3", "IV (cm^3)", "{:.2f}"),
                   ("id_mm", "ID (mm)", "{:.1f}"), ("fall_rate", "falls", "{:.0%}"), ("standing_s", "up (s)", "{:.1f}"), ("mpjpe_mm", "MPJPE (mm)", "{:.0f}"), ("foot_skating", "skate", "{:.0%}"), ("fps", "fps", "{:.0f}"))  # fmt: skip
+
+
+REPORT_SPREAD = ("fvd", "diversity", "standing_s", "mpjpe_mm")
+"""columns shown with their std (over rollout seeds, or for FVD and Div over window draws)"""
 
 
 def report_table(results: list[dict]) -> str:
@@ -99,7 +132,8 @@ def report_table(results: list[dict]) -> str:
     for result in results:
         cells = []
         for key, _, form in REPORT_COLUMNS:
-            value, spread = result["summary"].get(key), result["summary"].get(f"{key}_std")
+            value = result["summary"].get(key)
+            spread = result["summary"].get(f"{key}_std") if key in REPORT_SPREAD else None
             cells.append("-" if value is None else form.format(value) + ("" if spread is None else " ± " + form.format(spread)))
         lines.append(f"| {result['method']} | " + " | ".join(cells) + " |")
     lines.append("")
@@ -113,6 +147,13 @@ def report_table(results: list[dict]) -> str:
             f"real windows (all of them where there are fewer: {windows} windows per method here), each Div over "
             f"{first['diversity_pairs']} random pairs of generated windows."
         )
+        seeds = sorted({r["summary"].get("rollout_seeds", 1) for r in results})
+        if seeds != [1]:
+            noise = sorted({r.get("rollout_noise_rad") for r in results if r.get("rollout_noise_rad") is not None})
+            lines.append(
+                f"Rollout seeds per method: {', '.join(str(x) for x in seeds)} (each starts from the clips' first frame with "
+                f"Gaussian noise of std {', '.join(f'{n:g}' for n in noise)} rad on both humans' hinge angles); ± is then the std over them."
+            )
     else:  # results written before the seeded scores
         lines.append(f"Motion features: encoder {', '.join(encoders)}; diversity over {first.get('diversity_pairs')} random pairs.")
     return "\n".join(lines) + "\n"

@@ -272,10 +272,16 @@ def validation_metrics(
             add("top1_next_and_current_states", top1_accuracy(prediction, z_next, extra_negatives=z_state))
             add("loss", fdm_loss(models, state, action, next_state, config.fdm))
         else:
+            # The action error, the number ablations are compared by, is over every validation step;
+            # the losses need the FDM's horizon ahead, which short validation items may not have.
             horizon = max(config.policy.fdm_horizons) if config.policy.fd_weight > 0 else 1
-            steps, persons = split.sample(batch, horizon, generator)
+            steps, persons = split.sample(batch, 1, generator)
             acting = models["policy"] if policy is None else policy
             add("action_error_rad", (acting(split.sim_input[steps, persons]) - split.action[steps, persons]).abs().mean())
+            if horizon > 1:
+                if not bool((split.steps_left >= horizon).any()):
+                    continue
+                steps, persons = split.sample(batch, horizon, generator)
             for name, value in policy_losses(models, split, steps, persons, config.policy, acting, generator).items():
                 add(f"loss_{name}", value)
     return sums
