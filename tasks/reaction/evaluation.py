@@ -142,17 +142,18 @@ def report_table(results: list[dict]) -> str:
         counts = sorted({r["summary"]["windows"] for r in results if "windows" in r["summary"]})
         windows = "-".join(str(c) for c in ((counts[0], counts[-1]) if len(counts) > 1 else counts)) or "?"
         lines.append(
-            f"Motion features: encoder {', '.join(encoders)}; 2-s windows starting every 0.1 s. FVD and Div: mean ± std over "
-            f"{first['fvd_seeds']} seeds, each FVD between up to {FVD_SAMPLES} windows drawn from the generated and from the "
-            f"real windows (all of them where there are fewer: {windows} windows per method here), each Div over "
-            f"{first['diversity_pairs']} random pairs of generated windows."
+            f"Motion features: encoder {', '.join(encoders)}; 2-s windows starting every 0.1 s. Each FVD is between up to "
+            f"{FVD_SAMPLES} windows drawn from the generated and from the real windows (all of them where there are fewer: "
+            f"{windows} windows per method here), each Div over {first['diversity_pairs']} random pairs of generated windows, "
+            f"both averaged over {first['fvd_seeds']} draws."
         )
         seeds = sorted({r["summary"].get("rollout_seeds", 1) for r in results})
         if seeds != [1]:
             noise = sorted({r.get("rollout_noise_rad") for r in results if r.get("rollout_noise_rad") is not None})
             lines.append(
-                f"Rollout seeds per method: {', '.join(str(x) for x in seeds)} (each starts from the clips' first frame with "
-                f"Gaussian noise of std {', '.join(f'{n:g}' for n in noise)} rad on both humans' hinge angles); ± is then the std over them."
+                f"Rollout seeds per method: {', '.join(str(x) for x in seeds)}; each seed starts from the clips' first frame with "
+                f"Gaussian noise of std {', '.join(f'{n:g}' for n in noise)} rad on both humans' hinge angles, and ± is the std "
+                "over the seeds (with one seed, FVD's and Div's ± is over the draws)."
             )
     else:  # results written before the seeded scores
         lines.append(f"Motion features: encoder {', '.join(encoders)}; diversity over {first.get('diversity_pairs')} random pairs.")
