@@ -192,3 +192,11 @@ def test_a_killed_conversion_leaves_nothing_that_breaks_the_next_commands(tmp_pa
     assert main(["eval", "tracker", "--checkpoint", str(checkpoint), "--motions", str(out), "--out", str(tmp_path / "eval.json")]) == 0
     assert main(["data", "convert", str(sources), "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["60_01.npz", "60_02.npz", "conversion_report.json"]
+
+
+def test_help_into_a_reader_that_leaves_early_exits_cleanly():
+    # `physreaction --help | head` closes the pipe before the listing ends.
+    process = subprocess.Popen([sys.executable, "-m", "tools.cli", "--help"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()
+    assert process.wait(timeout=60) == 0
+    assert b"Traceback" not in process.stderr.read()

@@ -7,6 +7,7 @@ is imported only when that subcommand runs, so `physreaction --help` stays insta
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from dataclasses import dataclass
 
@@ -70,7 +71,10 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
     if not argv or argv[0] in ("-h", "--help", "help"):
-        print(_usage())
+        try:
+            print(_usage(), flush=True)
+        except BrokenPipeError:  # `physreaction --help | head`: the reader left early, which is fine
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     for command in sorted(COMMANDS, key=lambda c: -len(c.words)):
         n = len(command.words)
