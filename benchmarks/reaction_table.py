@@ -11,6 +11,8 @@ Methods (a row is skipped, with a line saying so, where its checkpoint is missin
   to the policy stage, so they compare with ours_no_igsl);
 - ours_<NAME> for each --other-demos NAME=DIR: DIR/main/reactor.pt, the pipeline on other
   demonstrations (by default the RL tracker's, from first frames and with staggered starts);
+- FDM forecasting 50 steps, which needs demos of 51 steps and more: --forecast-50's policy stage
+  and its two forecasting ablations (`reactor_ablations --forecast-steps 50` on the staggered RL demos);
 - kinematic (the transformer predictor) and insactor (its predictions tracked by --tracker), each
   also trained on noisy poses (--noisy-kinematic, `train kinematic-baseline --pose-noise`).
 The evaluation runs on the built-in interactions too, every method from --seeds perturbed first
@@ -38,6 +40,9 @@ class ReactionTableArgs:
     reactors: Path = Path("runs/reactor")
     other_demos: tuple[str, ...] = ("rl_demos=runs/reactor_rl", "rl_staggered_demos=runs/reactor_rl_staggered")
     """NAME=DIR: reactors trained (reactor_ablations --part main) on other demonstrations"""
+    forecast_50: Path = Path("runs/reactor_rl_staggered")
+    """reactor_ablations OUT with --forecast-steps 50 on demos long enough for it (the staggered RL
+    demos): rows for its policy stage and its two forecasting ablations"""
     kinematic: Path = Path("assets/eval/kinematic_baseline.pt")
     noisy_kinematic: Path = Path("runs/eval_models")
     """folder of kinematic_noise_<level>.pt"""
@@ -63,6 +68,10 @@ def rows(args: ReactionTableArgs) -> list[tuple[str, list[str], Path]]:
         name, _, folder = entry.partition("=")
         path = Path(folder) / "main" / "reactor.pt"
         listed.append((f"ours_{name}", ["--reactor", str(path)], path))
+    for name, path in (("rl_staggered_no_igsl", args.forecast_50 / "main" / "policy.pt"),
+                       ("rl_staggered_forecast_50", args.forecast_50 / "forecast_k" / "reactor.pt"),
+                       ("rl_staggered_forecast_1_and_50", args.forecast_50 / "forecast_1_and_k" / "reactor.pt")):  # fmt: skip
+        listed.append((name, ["--reactor", str(path)], path))
     kinematic = [("", args.kinematic)] + [(f"_noise_{level}", args.noisy_kinematic / f"kinematic_noise_{level}.pt") for level in NOISE_LEVELS]
     for suffix, path in kinematic:
         listed.append((f"kinematic{suffix}", ["--kinematic", str(path)], path))
