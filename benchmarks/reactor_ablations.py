@@ -76,6 +76,23 @@ def _ablated(config: ReactorTrainingConfig, changes: dict, k: int) -> ReactorTra
     return config
 
 
+def _progress(run: str):
+    """A progress bar per stage of one run (train_reactor's progress hook)."""
+    from tqdm import tqdm
+
+    def stage(label: str, total: int):
+        bar = tqdm(total=total, desc=f"{run}: {label}", unit="step", leave=False)
+
+        def advance(steps: int) -> None:
+            bar.update(steps)
+            if bar.n >= total:
+                bar.close()
+
+        return advance
+
+    return stage
+
+
 def _row(results: dict, seconds: float) -> dict:
     policy = results.get("igsl", results["policy"])
     return {"vae_position_error_mm": results["vae"]["state_position_error_mm"], "vae_action_error_rad": results["vae"]["action_error_rad"],
@@ -89,7 +106,7 @@ def run(args: ReactorAblationsArgs) -> dict:
     main = _config(args, args.out / "main", args.igsl_rounds)
     if args.part in ("all", "main"):
         start = time.perf_counter()
-        rows["main"] = _row(train_reactor(main, resume=True), time.perf_counter() - start)
+        rows["main"] = _row(train_reactor(main, resume=True, progress=_progress("main")), time.perf_counter() - start)
         print(json.dumps({"main": rows["main"]}))
     if args.part in ("all", "ablations"):
         base = _config(args, args.out / "main", 0)
@@ -103,7 +120,7 @@ def run(args: ReactorAblationsArgs) -> dict:
                     shutil.copy2(main.out / f"{stage}.pt", config.out / f"{stage}.pt")
             start = time.perf_counter()
             try:
-                results = train_reactor(config, resume=True)
+                results = train_reactor(config, resume=True, progress=_progress(name))
             except ValueError as error:  # e.g. no item long enough for a K-step forecast
                 rows[name] = {"error": str(error)}
                 print(json.dumps({name: rows[name]}))
