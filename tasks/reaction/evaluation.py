@@ -21,10 +21,11 @@ from reaction.metrics.motion import fall_frame, foot_skating_ratio, mean_jerk, m
 from reaction.motion.clip import InteractionClip
 
 DIVERSITY_PAIRS = 300
-"""random pairs of generated windows per seed behind Div"""
+"""random pairs of generated windows per draw behind Div"""
 FVD_SAMPLES = 1000
-"""windows drawn (without replacement) from each of the generated and real sets per seed"""
+"""windows drawn (without replacement) from each of the generated and real sets per draw"""
 FVD_SEEDS = 10
+"""draws of windows (seeds of the window sampler, not of the rollouts) behind FVD and Div"""
 WINDOW_STRIDE_FRAMES = 3
 """a 2-s window starts every 0.1 s: overlapping windows, so that a few clips still give hundreds"""
 
@@ -72,14 +73,15 @@ def score_rollouts(method: str, rollouts: list[InteractionClip], references: lis
 
 
 def seeded_feature_scores(generated: np.ndarray, real: np.ndarray, seeds: int = FVD_SEEDS, samples: int = FVD_SAMPLES) -> dict:
-    """FVD and Div as the paper reports them, mean and std over ``seeds`` draws: per seed, FVD
-    between up to ``samples`` windows drawn without replacement from each set of (N, F) features
-    (all of them where a set has fewer, so every seed sees the same FVD then), and Div over
-    DIVERSITY_PAIRS random pairs of generated windows. None where a set has under 2 windows."""
+    """FVD and Div, mean and std over ``seeds`` draws of windows: per draw, FVD between up to
+    ``samples`` windows drawn without replacement from each set of (N, F) features (all of them
+    where a set has fewer, so every draw gives the same FVD then), and Div over DIVERSITY_PAIRS
+    random pairs of generated windows. None where a set has under 2 windows. The rollouts' own
+    seeds are ``combine_seeds``'s."""
     if min(len(generated), len(real)) < 2:
         return {"fvd": None, "fvd_std": None, "diversity": None, "diversity_std": None}
     fvd, div = [], []
-    for seed in range(seeds):  # over seeds
+    for seed in range(seeds):  # over draws
         rng = np.random.default_rng(seed)
         picked_generated = np.sort(rng.permutation(len(generated))[:samples])
         picked_real = np.sort(rng.permutation(len(real))[:samples])
