@@ -95,6 +95,11 @@ def _folder_gb(folder: Path) -> float:
     return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file()) / 1e9
 
 
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 def _bare_rate(args: DemoScaleArgs, clips: list) -> float:
     """Pair control steps/s of the tracking task's simulation alone (fixed PD targets), same worlds."""
     from tasks.tracking.policy import load_tracker
@@ -104,11 +109,11 @@ def _bare_rate(args: DemoScaleArgs, clips: list) -> float:
     targets = sim.pd_target.clone()
     for _ in range(20):  # graph captured, solver warm
         sim.step(targets)
-    torch.cuda.synchronize() if sim.torch_device.type == "cuda" else None
+    _sync(sim.torch_device)
     start = time.perf_counter()
     for _ in range(args.bare_steps):
         sim.step(targets)
-    torch.cuda.synchronize() if sim.torch_device.type == "cuda" else None
+    _sync(sim.torch_device)
     return args.num_worlds * args.bare_steps / (time.perf_counter() - start)
 
 

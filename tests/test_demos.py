@@ -253,6 +253,29 @@ def test_staggered_rl_attempts_start_inside_the_clip_at_its_reference_state(tmp_
         generate_demos_rl(short_clips, tmp_path / "staggered", config, checkpoint, "cpu", num_worlds=4)
 
 
+def test_a_chunk_that_stops_once_every_world_is_off_keeps_what_a_full_chunk_keeps(tmp_path, short_clips, monkeypatch):
+    from tasks.tracking import rl_demos
+    from tasks.tracking.demos import DemoJobConfig
+
+    checkpoint = ROOT / "assets" / "tracker" / "in_progress" / "tracker.pt"
+    # A tight threshold: attempts leave the reference within the clip, so the chunk can stop early.
+    config = DemoJobConfig(attempts=2, threshold_m=0.02, min_window_s=0.0, margin_s=0.0, shard_steps=20)
+    recorded_steps = []
+    kept_items = rl_demos._kept_items
+
+    def counting(clip, attempt, first, arrays, job):
+        recorded_steps.append(arrays["distance"].shape[0])
+        return kept_items(clip, attempt, first, arrays, job)
+
+    monkeypatch.setattr(rl_demos, "_kept_items", counting)
+    for name, check_every in (("full", 10_000), ("early", 1)):
+        monkeypatch.setattr(rl_demos, "STOP_CHECK_STEPS", check_every)
+        rl_demos.generate_demos_rl(short_clips, tmp_path / name, config, checkpoint, "cpu", num_worlds=4)
+    full, early = recorded_steps[: len(recorded_steps) // 2], recorded_steps[len(recorded_steps) // 2 :]
+    assert min(early) < min(full), "the chunk never stopped early"
+    assert list(DemoDataset(tmp_path / "early").items()) and _checksums(tmp_path / "early") == _checksums(tmp_path / "full")
+
+
 def test_sigkill_at_five_points_then_rerun_gives_the_uninterrupted_dataset(tmp_path, short_clips):
     import os
     import signal
