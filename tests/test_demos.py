@@ -12,9 +12,21 @@ import numpy as np
 import pytest
 
 from reaction.demos import DemoDataError, DemoDataset, DemoItem, DemoWriter
-from reaction.demos.dataset import REFERENCE_FRAME, STEP_ARRAYS
+from reaction.demos.dataset import CONTACT_ARRAYS, REFERENCE_FRAME, STATE_ARRAYS, STEP_ARRAYS
 
 CONFIG = {"attempts": 2, "min_window_s": 2.0}
+HUMANOID_WEIGHT_N = 640.0  # the default humanoid's mass (65.2 kg) times g
+
+
+def _assert_contact_forces_are_physical(arrays) -> None:
+    """A recorded item's contact forces: stored in float16, the ground carries each standing
+    humanoid's weight on average, and the partners' forces on each other cancel (third law)."""
+    for name in CONTACT_ARRAYS:
+        assert arrays[name].dtype == np.float16 and arrays[name].shape == (arrays["joint_angles"].shape[0], 2, 24, 3)
+    support = arrays["ground_force_w"][..., 2].astype(np.float64).sum(-1).mean(0)  # (H,) N
+    assert (np.abs(support / HUMANOID_WEIGHT_N - 1.0) < 0.35).all(), support
+    partner = arrays["partner_force_w"].astype(np.float64)
+    assert np.abs(partner.sum((1, 2))).max() <= 1.0 + 2e-3 * np.abs(partner).max()
 
 
 def _items(count: int = 7) -> list[DemoItem]:
@@ -99,6 +111,30 @@ def test_a_folder_of_another_config_or_tracker_is_refused(tmp_path):
     assert not (tmp_path / "other").exists()
 
 
+def test_a_dataset_of_format_1_is_read_without_contact_forces_but_never_resumed(tmp_path):
+    items = _items(3)
+    for item in items:
+        for name in CONTACT_ARRAYS:
+            del item.arrays[name]
+    folder = tmp_path / "v1"
+    for index, item in enumerate(items):  # what a writer of format 1 left: no force arrays
+        shard = folder / f"shard_{index:05d}"
+        shard.mkdir(parents=True)
+        for name, values in item.arrays.items():
+            np.save(shard / f"{name}.npy", values)
+    manifest = {"format": "physreaction-demos-1", "config": CONFIG, "tracker": "sha256:abc", "clips": ["clip0", "clip1", "clip2"], "shard_steps": 20,
+                "shards": [{"name": f"shard_{i:05d}", "index": i, "steps": item.steps, "sha256": "", "attempts": [],
+                            "items": [{"key": item.key, "clip": item.clip, "attempt": item.attempt, "start_frame": item.start_frame, "offset": 0,
+                                       "steps": item.steps, "quality": {}}]} for i, item in enumerate(items)]}  # fmt: skip
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    dataset = DemoDataset(folder)
+    assert not dataset.has_contact_forces and "ground_force_w" not in dataset.step_arrays
+    batch = dataset.transitions(8, np.random.default_rng(0))
+    assert batch["next_joint_angles"].shape == (8, 2, 69) and "partner_force_w" not in batch
+    with pytest.raises(DemoDataError, match="format 'physreaction-demos-1'.*new output folder"):
+        DemoWriter(folder, CONFIG, tracker="sha256:abc", clips=["clip0", "clip1", "clip2"], shard_steps=20)
+
+
 def test_demos_info_reports_the_dataset_and_fails_on_a_damaged_shard(tmp_path, capsys):
     from tools.cli import main
 
@@ -106,6 +142,7 @@ def test_demos_info_reports_the_dataset_and_fails_on_a_damaged_shard(tmp_path, c
     assert main(["demos", "info", str(tmp_path / "demos")]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["clips"]["clip0"]["items"] == 3 and summary["steps"] == sum(i.steps for i in _items())
+    assert summary["contact_forces"] and summary["clips"]["clip0"]["partner_contact_share"] == 1.0  # random forces of ~1.7 N norm
     (tmp_path / "demos" / "shard_00000" / "pd_targets.npy").write_bytes(b"")
     assert main(["demos", "info", str(tmp_path / "demos")]) == 1
     assert "shard_00000" in capsys.readouterr().err
@@ -155,7 +192,8 @@ def test_generated_demos_replay_exactly_and_a_killed_job_resumes_to_the_same_sha
     # A demo replays exactly: its actions from its first state give its states.
     tracker = SamplingTracker(SamplingTrackerConfig(samples=8, elites=2), threads=1)
     record, arrays = records[0]
-    first = tracker.engine.initial_state(**{k: np.asarray(arrays[k][0], np.float64) for k in STEP_ARRAYS if k != "pd_targets"})
+    _assert_contact_forces_are_physical(arrays)
+    first = tracker.engine.initial_state(**{k: np.asarray(arrays[k][0], np.float64) for k in STATE_ARRAYS})
     _, physics, _ = tracker.engine.advance(first, np.asarray(arrays["pd_targets"], np.float64)[None, :-1])
     replayed = tracker.engine.coordinates(physics[0])
     assert np.allclose(replayed.joint_angles, arrays["joint_angles"][1:], atol=1e-5)
@@ -222,6 +260,7 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     clip = short_clips[0].name
     assert (clip, 0) in by_attempt and (clip, 1) in by_attempt, sorted(by_attempt)
     assert not np.array_equal(by_attempt[(clip, 0)]["pd_targets"], by_attempt[(clip, 1)]["pd_targets"])
+    _assert_contact_forces_are_physical(by_attempt[(clip, 0)])
     run(tmp_path / "killed", stop_after_chunks=1)  # 4 attempts in chunks of 3: killed after the first
     run(tmp_path / "killed")
     assert _checksums(tmp_path / "killed") == _checksums(tmp_path / "whole")

@@ -88,6 +88,32 @@ def test_window_search_tracks_better_than_plain_reference_pd_and_replays_exactly
     assert np.abs(sim.root_pos_w[0].numpy() - expected).max() < 1e-4  # float32 state there, float64 here
 
 
+def test_mujoco_rollout_contact_forces_are_the_paired_simulations():
+    """Both backends sort contacts into the same per-body partner and ground forces (the demo
+    datasets record them from either): arm in arm, the hands touch in the first step."""
+    from reaction.humanoid import skeleton as sk
+    from reaction.sim.mujoco_rollout import MujocoRollout
+
+    config = SimConfig(num_worlds=1, partner_offset_m=(0.0, 1.70, 0.0), solver=SolverConfig(iterations=10))
+    sim = PairedSimulation(config)
+    engine = MujocoRollout(config, threads=1)
+    try:
+        start = engine.initial_state(sim.root_pos_w[0].numpy(), sim.root_quat_w[0].numpy(), sim.joint_angles[0].numpy())
+        _, _, _, forces = engine.advance(start, np.repeat(sim.joint_angles[0].numpy()[None, None], 3, 1).astype(np.float64), contact_forces=True)
+    finally:
+        engine.close()
+    hand = sk.body_index("L_Hand")
+    assert np.linalg.norm(forces.partner_force_w[0, 0, 0, hand]) > 1.0  # the touch
+    assert np.abs(forces.partner_force_w[0, 0].sum((0, 1))).max() < 1e-6  # third law across partners
+    for t in range(3):
+        sim.step()
+        for name in ("partner_force_w", "ground_force_w"):
+            simulated = getattr(sim, name)[0].numpy()
+            assert np.abs(getattr(forces, name)[0, t] - simulated).max() < 0.01 * max(1.0, np.abs(simulated).max()), (name, t)
+    # Standing, the ground carries about both humanoids' weight (the first steps still settle).
+    assert 0.5 < forces.ground_force_w[0, -1, ..., 2].sum() / (engine.model.body_mass.sum() * 9.81) < 1.5
+
+
 def test_a_seed_reproduces_the_search(tracker):
     from tasks.tracking.sampling import SamplingTracker
 

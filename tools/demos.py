@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import tyro
 
 from reaction.demos import DemoDataError, DemoDataset
@@ -128,23 +129,34 @@ def run_demos_merge(args: DemosMergeArgs) -> int:
 
 @dataclass
 class DemosInfoArgs:
-    """Items, steps and hours per clip of a demonstration dataset; verifies every shard's checksum."""
+    """Items, steps, hours and partner-contact share per clip of a demonstration dataset; verifies every shard's checksum."""
 
     folder: Annotated[Path, tyro.conf.Positional]
     """the dataset folder (holding manifest.json)"""
+
+
+PARTNER_TOUCH_N = 1.0
+"""a step counts as a touch between the partners when some body feels more than this from the other"""
 
 
 def run_demos_info(args: DemosInfoArgs) -> int:
     dataset = DemoDataset(args.folder)
     fps = float(dataset.manifest["config"].get("fps", 30.0))
     per_clip: dict[str, dict] = {}
+    problems = dataset.verify()
+    with_forces = dataset.has_contact_forces and not problems  # damaged shards are reported, not read
     for shard in dataset.shards:
         for item in shard["items"]:
-            entry = per_clip.setdefault(item["clip"], {"items": 0, "steps": 0, "attempts": set(), "error_sum": 0.0})
+            entry = per_clip.setdefault(item["clip"], {"items": 0, "steps": 0, "attempts": set(), "error_sum": 0.0, "touch_steps": 0})
             entry["items"] += 1
             entry["steps"] += item["steps"]
             entry["attempts"].add(item["attempt"])
             entry["error_sum"] += item["quality"].get("mean_distance_m", 0.0) * item["steps"]
+        if with_forces:
+            partner = dataset.shard_arrays(shard)["partner_force_w"]
+            for item in shard["items"]:
+                forces = partner[item["offset"] : item["offset"] + item["steps"]].astype(np.float32)
+                per_clip[item["clip"]]["touch_steps"] += int((np.linalg.norm(forces, axis=-1).max(axis=(1, 2)) > PARTNER_TOUCH_N).sum())
     attempts = dataset.manifest["config"].get("job", {}).get("attempts")
     summary = {
         "folder": str(args.folder),
@@ -153,13 +165,15 @@ def run_demos_info(args: DemosInfoArgs) -> int:
         "steps": dataset.steps,
         "hours": dataset.steps / fps / 3600.0,
         "clips": {clip: {"items": e["items"], "attempts_kept": len(e["attempts"]), "seconds": e["steps"] / fps,
-                         "mean_body_distance_mm": 1000.0 * e["error_sum"] / max(e["steps"], 1)} for clip, e in sorted(per_clip.items())},  # fmt: skip
+                         "mean_body_distance_mm": 1000.0 * e["error_sum"] / max(e["steps"], 1),
+                         "partner_contact_share": e["touch_steps"] / max(e["steps"], 1) if with_forces else None}
+                  for clip, e in sorted(per_clip.items())},  # fmt: skip
+        "contact_forces": dataset.has_contact_forces,
         "attempts_per_clip": attempts,
         "kept_fraction": None if not attempts else sum(len(e["attempts"]) for e in per_clip.values()) / (attempts * len(dataset.manifest["clips"])),
         "clips_without_demos": sorted(set(dataset.manifest["clips"]) - set(per_clip)),
     }
     print(json.dumps(summary, indent=2))
-    problems = dataset.verify()
     if problems:
         raise DemoDataError(f"{args.folder}: {len(problems)} damaged shards ({'; '.join(problems)}); rerun the generating command to rewrite them")
     return 0

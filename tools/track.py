@@ -68,7 +68,9 @@ def run_track(args: TrackArgs) -> int:
             args.out.mkdir(parents=True, exist_ok=True)
             path = rollout.save(
                 args.out / f"{rollout.name}.npz",
-                extra_arrays={"pd_targets": result.pd_targets.swapaxes(0, 1), "joint_torque": result.joint_torque.swapaxes(0, 1), "cost": result.cost},
+                extra_arrays={"pd_targets": result.pd_targets.swapaxes(0, 1), "joint_torque": result.joint_torque.swapaxes(0, 1), "cost": result.cost,
+                              "partner_force_w": result.contact_forces.partner_force_w.swapaxes(0, 1),
+                              "ground_force_w": result.contact_forces.ground_force_w.swapaxes(0, 1)},  # fmt: skip
             )
             entry = summarize(score_rollouts([clip], [rollout]))["per_clip"][0]
             entry.update({"file": str(path), "seed": args.seed, "wall_s": round(result.wall_s, 1), "minutes_per_10_s": result.wall_s / 60 / (clip.duration_s / 10)})

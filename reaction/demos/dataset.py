@@ -6,8 +6,9 @@ Layout of a dataset folder:
     shard_00000/ ...          one folder per shard, one uncompressed .npy per array
 
 An item is one kept stretch of one tracking attempt: per control step t (leading axis T) and
-person (axis H = 2), the simulated state before the step, the PD targets applied at it, and the
-reference frame it tracked. Shards hold whole items, in the order they were added, and close once
+person (axis H = 2), the simulated state before the step, the PD targets applied at it, the contact
+forces on each body during it (from the partner and from the ground, the step's last physics
+substep), and the reference frame it tracked. Shards hold whole items, in the order they were added, and close once
 they hold ``shard_steps`` steps. Why .npy folders: a reader memory-maps them (no decompression, no
 loading of what a batch does not touch), and a shard is written in a temporary folder that is
 renamed into place, so a killed job never leaves half a shard under a shard's name.
@@ -33,19 +34,32 @@ import numpy as np
 from reaction.humanoid import skeleton as sk
 from reaction.io.files import atomic_write_text
 
-FORMAT = "physreaction-demos-1"
+FORMAT = "physreaction-demos-2"
+READABLE_FORMATS = ("physreaction-demos-1", FORMAT)
+"""formats a reader opens; version 1 has no contact forces (``DemoDataset.has_contact_forces``)"""
 MANIFEST = "manifest.json"
 # Per-step arrays of an item: name -> shape after (T, H), and dtype.
-STEP_ARRAYS: dict[str, tuple[tuple[int, ...], str]] = {
+STATE_ARRAYS: dict[str, tuple[tuple[int, ...], str]] = {
     "root_pos_w": ((3,), "float32"),  # m
     "root_quat_w": ((4,), "float32"),  # x, y, z, w
     "root_lin_vel_w": ((3,), "float32"),  # m/s of the pelvis origin
     "root_ang_vel_w": ((3,), "float32"),  # rad/s
     "joint_angles": ((sk.NUM_DOFS,), "float32"),  # rad
     "joint_velocities": ((sk.NUM_DOFS,), "float32"),  # rad/s
+}
+CONTACT_ARRAYS: dict[str, tuple[tuple[int, ...], str]] = {
+    "partner_force_w": ((sk.NUM_BODIES, 3), "float16"),  # N on each body from the partner, during step t
+    "ground_force_w": ((sk.NUM_BODIES, 3), "float16"),  # N on each body from the ground, during step t
+}
+STEP_ARRAYS: dict[str, tuple[tuple[int, ...], str]] = {
+    **STATE_ARRAYS,
     "pd_targets": ((sk.NUM_DOFS,), "float32"),  # rad, the action applied at step t
+    **CONTACT_ARRAYS,
 }
 REFERENCE_FRAME = "reference_frame"  # (T,) int32: the clip frame of the state at step t
+FORCE_LIMIT_N = 65000.0
+"""contact forces are stored in float16 (relative precision 1e-3, half the bytes of the states
+again otherwise) and saturate at this magnitude per component, under float16's largest value"""
 
 
 class DemoDataError(ValueError):
@@ -117,7 +131,7 @@ class DemoWriter:
 
     def _resume(self, existing: dict) -> None:
         if existing.get("format") != FORMAT:
-            raise DemoDataError(f"{self.out}: not a demonstration dataset of this version (format {existing.get('format')!r})")
+            raise DemoDataError(f"{self.out}: holds a dataset of format {existing.get('format')!r}, this version writes {FORMAT!r}; give a new output folder")
         for key in ("config", "tracker", "clips", "shard_steps"):
             if existing.get(key) != self.manifest[key]:
                 raise DemoDataError(f"{self.out}: holds a dataset of another {key}; give a new output folder")
@@ -170,8 +184,11 @@ class DemoWriter:
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=self.out))
         try:
             for array in (*STEP_ARRAYS, REFERENCE_FRAME):
+                values = np.concatenate([i.arrays[array] for i in self._buffer])
+                if array in CONTACT_ARRAYS:
+                    values = np.clip(values, -FORCE_LIMIT_N, FORCE_LIMIT_N)
                 dtype = "int32" if array == REFERENCE_FRAME else STEP_ARRAYS[array][1]
-                np.save(tmp / f"{array}.npy", np.concatenate([i.arrays[array].astype(dtype) for i in self._buffer]), allow_pickle=False)
+                np.save(tmp / f"{array}.npy", values.astype(dtype), allow_pickle=False)
             checksum = _folder_checksum(tmp)
             os.replace(tmp, self.out / name)
         finally:
@@ -211,10 +228,22 @@ class DemoDataset:
         if not path.is_file():
             raise DemoDataError(f"{self.folder}: no {MANIFEST} (not a demonstration dataset)")
         self.manifest = json.loads(path.read_text())
-        if self.manifest.get("format") != FORMAT:
-            raise DemoDataError(f"{self.folder}: not a demonstration dataset of this version (format {self.manifest.get('format')!r})")
+        if self.manifest.get("format") not in READABLE_FORMATS:
+            raise DemoDataError(
+                f"{self.folder}: not a demonstration dataset this version reads (format {self.manifest.get('format')!r}; reads {', '.join(READABLE_FORMATS)})"
+            )
         self.shards = self.manifest["shards"]
         self._open: dict[str, dict[str, np.ndarray]] = {}
+
+    @property
+    def has_contact_forces(self) -> bool:
+        """Whether the items carry CONTACT_ARRAYS (datasets of format 1 do not)."""
+        return self.manifest["format"] != READABLE_FORMATS[0]
+
+    @property
+    def step_arrays(self) -> tuple[str, ...]:
+        """The STEP_ARRAYS names this dataset's items hold."""
+        return tuple(name for name in STEP_ARRAYS if self.has_contact_forces or name not in CONTACT_ARRAYS)
 
     @property
     def steps(self) -> int:
@@ -247,7 +276,8 @@ class DemoDataset:
 
     def transitions(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """A batch of (s_t, a_t, s_t+1) of both persons, drawn uniformly over all transitions:
-        for every step array ``name``, ``name`` (B, H, ...) at t and ``next_name`` at t + 1."""
+        for every step array ``name`` (``step_arrays``), ``name`` (B, H, ...) at t and ``next_name``
+        at t + 1, as stored (contact forces in float16)."""
         spans = [(shard, item) for shard in self.shards for item in shard["items"] if item["steps"] > 1]
         if not spans:
             raise DemoDataError(f"{self.folder}: no item has two steps")
@@ -258,7 +288,7 @@ class DemoDataset:
         for (shard, item), step in zip((spans[i] for i in picks), steps):
             arrays = self.shard_arrays(shard)
             t = item["offset"] + step
-            for name in STEP_ARRAYS:
+            for name in self.step_arrays:
                 batch.setdefault(name, []).append(arrays[name][t])
                 batch.setdefault(f"next_{name}", []).append(arrays[name][t + 1])
         return {name: np.stack(values) for name, values in batch.items()}

@@ -63,6 +63,14 @@ class HumanoidCoordinates:
     joint_velocities: np.ndarray  # (..., H, 69) rad/s
 
 
+@dataclass
+class ContactForces:
+    """Contact forces on each body (N, world frame), (..., H, 24, 3): from the partner and from the ground."""
+
+    partner_force_w: np.ndarray
+    ground_force_w: np.ndarray
+
+
 class MujocoRollout:
     """Batched rollouts of one paired world (actor + reactor) on MuJoCo's C library."""
 
@@ -71,8 +79,10 @@ class MujocoRollout:
         self.config = config
         # Newton converts the paired model into MuJoCo's (and sets its options); the timestep is
         # handed to each step call there, so it is set here.
-        solver_model = PairedSimulation(config).solver.mj_model
-        self.model = copy.deepcopy(solver_model)
+        solver = PairedSimulation(config).solver
+        self.model = copy.deepcopy(solver.mj_model)
+        # Per geom: the body row (humanoid * 24 + body) it belongs to, -1 for the ground.
+        self._geom_row = solver.mjc_body_to_newton.numpy()[0][self.model.geom_bodyid]
         self.model.opt.timestep = config.physics_dt
         self.decimation = config.decimation
         if self.model.nq != HUMANOIDS_PER_WORLD * COORDS or self.model.nv != HUMANOIDS_PER_WORLD * VELOCITIES:
@@ -158,14 +168,19 @@ class MujocoRollout:
         )  # fmt: skip
         return states[:, self.decimation - 1 :: self.decimation]
 
-    def advance(self, start: WorldState, pd_targets: np.ndarray) -> tuple[WorldState, np.ndarray, np.ndarray]:
+    def advance(
+        self, start: WorldState, pd_targets: np.ndarray, contact_forces: bool = False
+    ) -> tuple[WorldState, np.ndarray, np.ndarray] | tuple[WorldState, np.ndarray, np.ndarray, ContactForces]:
         """Step each world (B) through its targets (B, T, H, 69) one substep at a time, carrying the
         warm start: the exact continuation of ``rollout``. Returns the end states, the physics state
-        after each control step (B, T, nstate) and the actuator torques (B, T, H, 69) N*m."""
+        after each control step (B, T, nstate) and the actuator torques (B, T, H, 69) N*m, and with
+        ``contact_forces`` the contact forces of each control step's last substep."""
         batch, steps = pd_targets.shape[:2]
+        H, B = HUMANOIDS_PER_WORLD, sk.NUM_BODIES
         data = self._scratch
         physics = np.empty((batch, steps, self.state_size))
-        torques = np.empty((batch, steps, HUMANOIDS_PER_WORLD * sk.NUM_DOFS))
+        torques = np.empty((batch, steps, H * sk.NUM_DOFS))
+        forces = ContactForces(np.zeros((batch, steps, H * B, 3)), np.zeros((batch, steps, H * B, 3))) if contact_forces else None
         end_physics = np.empty((batch, self.state_size))
         end_warmstart = np.empty((batch, self.model.nv))
         for b in range(batch):
@@ -177,9 +192,38 @@ class MujocoRollout:
                     mujoco.mj_step(self.model, data)
                 mujoco.mj_getState(self.model, data, physics[b, t], STATE_SPEC)
                 torques[b, t] = data.actuator_force
+                if forces is not None:
+                    self._sort_contact_forces(data, forces.partner_force_w[b, t], forces.ground_force_w[b, t])
             end_physics[b] = physics[b, -1] if steps else start.physics[b]
             end_warmstart[b] = data.qacc_warmstart
-        return WorldState(end_physics, end_warmstart), physics, torques.reshape(batch, steps, HUMANOIDS_PER_WORLD, sk.NUM_DOFS)
+        end = WorldState(end_physics, end_warmstart)
+        torques = torques.reshape(batch, steps, H, sk.NUM_DOFS)
+        if forces is None:
+            return end, physics, torques
+        return end, physics, torques, ContactForces(*(f.reshape(batch, steps, H, B, 3) for f in (forces.partner_force_w, forces.ground_force_w)))
+
+    def _sort_contact_forces(self, data: mujoco.MjData, partner_force_w: np.ndarray, ground_force_w: np.ndarray) -> None:
+        """Add the forces of ``data``'s active contacts onto the bodies they act on (rows of (H * 24, 3),
+        world frame, N), as ``PairedSimulation`` sorts them: ground, partner, self (dropped)."""
+        wrench = np.empty(6)
+        rows = self._geom_row
+        for i in range(data.ncon):
+            contact = data.contact[i]
+            if contact.efc_address < 0:  # excluded or inactive: carries no force
+                continue
+            mujoco.mj_contactForce(self.model, data, i, wrench)
+            # The contact frame's first axis is the normal from geom1 to geom2, and the returned
+            # normal force pushes them apart: geom2 receives +f, geom1 -f.
+            force_on_2 = contact.frame.reshape(3, 3).T @ wrench[:3]
+            row1, row2 = rows[contact.geom1], rows[contact.geom2]
+            if row1 < 0 or row2 < 0:
+                if row2 >= 0:
+                    ground_force_w[row2] += force_on_2
+                elif row1 >= 0:
+                    ground_force_w[row1] -= force_on_2
+            elif row1 // sk.NUM_BODIES != row2 // sk.NUM_BODIES:
+                partner_force_w[row2] += force_on_2
+                partner_force_w[row1] -= force_on_2
 
 
 def _conjugate(quat_xyzw: np.ndarray) -> np.ndarray:

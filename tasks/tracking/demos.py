@@ -5,8 +5,8 @@ the search's perturbations, so attempts differ). An attempt whose partners both 
 ``threshold_m`` (mean body distance, the success criterion of ``reaction.metrics.tracking``) to
 the clip's end is kept whole; from one that fails, the stretch before the first failure is kept,
 ending ``margin_s`` before it, if it lasts at least ``min_window_s``. A kept item records, per
-control step and for both partners, the simulated state and the PD targets applied (see
-``reaction.demos.dataset``); the sampling tracker's states are the exact replay of its targets.
+control step and for both partners, the simulated state, the PD targets applied and the contact
+forces (see ``reaction.demos.dataset``); the sampling tracker's states are the exact replay of its targets.
 
 Attempts run in a fixed order and a dataset folder resumes (``DemoWriter``), so a killed job rerun
 with the same command finishes with the same shards as an uninterrupted one.
@@ -74,7 +74,8 @@ def attempt_items(clip: InteractionClip, attempt: int, result: SamplingResult, t
     arrays = {
         "root_pos_w": c.root_pos_w, "root_quat_w": c.root_quat_w, "root_lin_vel_w": c.root_lin_vel_w,
         "root_ang_vel_w": c.root_ang_vel_w, "joint_angles": c.joint_angles, "joint_velocities": c.joint_velocities,
-        "pd_targets": result.pd_targets[start:end], REFERENCE_FRAME: np.arange(start, end, dtype=np.int32),
+        "pd_targets": result.pd_targets[start:end], "partner_force_w": result.contact_forces.partner_force_w[start:end],
+        "ground_force_w": result.contact_forces.ground_force_w[start:end], REFERENCE_FRAME: np.arange(start, end, dtype=np.int32),
     }  # fmt: skip
     quality = {"mean_distance_m": float(distance[start:end].mean()), "max_distance_m": float(distance[start:end].max()), "full_clip": end == clip.num_frames - 1}
     return [DemoItem(clip.name, attempt, start, {k: np.asarray(v, dtype=np.float32) if k != REFERENCE_FRAME else v for k, v in arrays.items()}, quality)]

@@ -9,8 +9,8 @@ kill reproduces itself and its shards. An attempt starts from a reference frame,
 the clip's first, or with ``staggered_starts`` attempt a of A starts a/A of the way into the clip
 (leaving room for the shortest kept window), so that a tracker that holds a pair for a second or
 two still yields demonstrations from the whole clip. What is kept follows ``kept_window`` as for
-the sampling tracker, and every kept item records the simulated states before each step and the
-PD targets applied at it. A chunk stops once every world in it has left the reference or reached
+the sampling tracker, and every kept item records the simulated states before each step, the
+PD targets applied at it and the partner and ground contact forces during it. A chunk stops once every world in it has left the reference or reached
 its clip's end: nothing later could be kept.
 """
 
@@ -26,13 +26,13 @@ import numpy as np
 import torch
 
 from reaction.demos import DemoItem, DemoWriter
-from reaction.demos.dataset import RANK_FOLDER, REFERENCE_FRAME
+from reaction.demos.dataset import CONTACT_ARRAYS, FORCE_LIMIT_N, RANK_FOLDER, REFERENCE_FRAME, STEP_ARRAYS
 from reaction.metrics.tracking import SUCCESS_BODIES
 from reaction.motion.clip import InteractionClip
 from tasks.tracking.demos import DemoJobConfig, kept_window
 from tasks.tracking.policy import load_tracker, read_checkpoint
 
-RECORDED = ("root_pos_w", "root_quat_w", "root_lin_vel_w", "root_ang_vel_w", "joint_angles", "joint_velocities", "pd_targets")
+RECORDED = tuple(STEP_ARRAYS)
 
 
 def rl_tracker_identity(checkpoint: Path) -> str:
@@ -130,7 +130,7 @@ STOP_CHECK_STEPS = 15
 @torch.inference_mode()
 def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, threshold_m, seed) -> dict[str, np.ndarray]:
     """Arrays (T, W, ...) of one chunk's batched rollout; states before each step, the PD targets
-    applied at it, and the per-frame distance to the reference (T + 1, W, 2). T is the longest
+    applied at it, the contact forces during it, and the per-frame distance to the reference (T + 1, W, 2). T is the longest
     attempt's steps, or fewer once every world has left the reference or ended its clip."""
     device = env.device
     clip_ids = [c for c, _ in chunk] + [chunk[-1][0]] * (worlds - len(chunk))
@@ -153,6 +153,9 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, act
         noise = torch.randn(mean.shape, generator=generator, device=device)
         obs, *_ = env.step(mean + action_noise * std * noise, auto_reset=False)
         buffers["pd_targets"].append(sim.pd_target.clone())
+        # Forces are kept on the device in their stored precision (a chunk holds T x W of them).
+        for name in CONTACT_ARRAYS:
+            buffers[name].append(getattr(sim, name).clamp(-FORCE_LIMIT_N, FORCE_LIMIT_N).half())
         error = (sim.body_pos_w - env.reference(0).body_pos_w)[:, :, SUCCESS_BODIES].norm(dim=-1).mean(-1)
         distance.append(error)
         left_reference |= (error >= threshold_m).any(-1)
@@ -172,7 +175,7 @@ def _kept_items(clip: InteractionClip, attempt: int, first: int, arrays: dict[st
         return []
     start, end = window
     distance = arrays["distance"][start:end]
-    steps = {name: np.ascontiguousarray(arrays[name][start:end], dtype=np.float32) for name in RECORDED}
+    steps = {name: np.ascontiguousarray(arrays[name][start:end], dtype=STEP_ARRAYS[name][1]) for name in RECORDED}
     steps[REFERENCE_FRAME] = np.arange(first + start, first + end, dtype=np.int32)
     quality = {"mean_distance_m": float(distance.mean()), "max_distance_m": float(distance.max()), "full_clip": first == 0 and end == frames - 1}
     return [DemoItem(clip.name, attempt, first + start, steps, quality)]

@@ -35,7 +35,7 @@ from reaction.humanoid import skeleton as sk
 from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.motion.clip import InteractionClip
-from reaction.sim.mujoco_rollout import MujocoRollout, WorldState
+from reaction.sim.mujoco_rollout import ContactForces, MujocoRollout, WorldState
 from reaction.sim.paired import HUMANOIDS_PER_WORLD, SimConfig
 
 
@@ -89,6 +89,7 @@ class SamplingResult:
     pd_targets: np.ndarray  # (T - 1, H, D) rad: the targets applied from frame t to t + 1
     physics: np.ndarray  # (T, nstate) MuJoCo physics state at every frame (see MujocoRollout)
     joint_torque: np.ndarray  # (T - 1, H, D) N*m, the PD torque at the end of each control step
+    contact_forces: ContactForces  # (T - 1, H, 24, 3) N on each body, each control step's last substep
     cost: np.ndarray  # (T - 1,) tracking cost of each step (both partners)
     rollout_clip: InteractionClip  # the simulated motion in the canonical format
     rollouts: int  # simulated control steps of the search, all samples
@@ -210,7 +211,7 @@ class SamplingTracker:
             chosen = parent_of[chosen]
         pd_targets = np.concatenate(windows[::-1], axis=0)  # (T - 1, H, D)
         # The demonstration is the replay from the first state (exact: warm starts are carried).
-        _, physics, torques = self.engine.advance(first, pd_targets[None])
+        _, physics, torques, forces = self.engine.advance(first, pd_targets[None], contact_forces=True)
         physics = np.concatenate([first.physics, physics[0]], axis=0)
         frames = np.arange(1, clip.num_frames)
         cost = self.step_cost(physics[1:], pd_targets - reference_angles[1:], clip, frames)
@@ -218,6 +219,7 @@ class SamplingTracker:
             pd_targets=pd_targets,
             physics=physics,
             joint_torque=torques[0],
+            contact_forces=ContactForces(forces.partner_force_w[0], forces.ground_force_w[0]),
             cost=cost,
             rollout_clip=self.rollout_clip(physics, clip),
             rollouts=rollouts,
