@@ -114,6 +114,35 @@ def test_mujoco_rollout_contact_forces_are_the_paired_simulations():
     assert 0.5 < forces.ground_force_w[0, -1, ..., 2].sum() / (engine.model.body_mass.sum() * 9.81) < 1.5
 
 
+def test_the_batched_simulation_engine_follows_mujoco_and_its_search_replays_exactly():
+    """The GPU engine (one world per sample of PairedSimulation), here on the Warp CPU device."""
+    from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
+
+    clip = _first_frames(builtin_clips(["wave_and_wave_back"])[0], 10)
+    config, sim = SamplingTrackerConfig(samples=8, elites=2), SimConfig(num_worlds=1, cpu_solver="mujoco", solver=SolverConfig(iterations=10))
+    on_mujoco = SamplingTracker(config, sim=sim, threads=1)
+    batched = SamplingTracker(config, sim=sim, engine="simulation")
+    reference = np.moveaxis(clip.joint_angles, 0, 1)[None, 1:].astype(np.float64)
+    try:
+        ends = []
+        for tracker in (on_mujoco, batched):
+            _, physics, _, forces = tracker.engine.advance(tracker.first_state(clip), reference, contact_forces=True)
+            ends.append((tracker.engine.coordinates(physics[0, -1]), forces.ground_force_w[0, -1]))
+        (c_mujoco, ground_mujoco), (c_batched, ground_batched) = ends
+        assert np.abs(c_mujoco.root_pos_w - c_batched.root_pos_w).max() < 1e-4  # float32 there, float64 here
+        assert np.abs(c_mujoco.joint_angles - c_batched.joint_angles).max() < 1e-3
+        assert np.abs(c_mujoco.root_lin_vel_w - c_batched.root_lin_vel_w).max() < 1e-2
+        assert np.abs(ground_mujoco.sum((0, 1)) - ground_batched.sum((0, 1))).max() < 0.01 * np.abs(ground_mujoco).sum()
+        result = batched.track(clip)
+        _, replay, _ = batched.engine.advance(batched.first_state(clip), result.pd_targets[None])
+        assert np.array_equal(replay[0], result.physics[1:])
+        assert abs(result.cost.sum() - on_mujoco.track(clip).cost.sum()) < 0.1 * result.cost.sum()
+    finally:
+        on_mujoco.close()
+    with pytest.raises(ValueError, match="runs on the CPU"):
+        SamplingTracker(config, device="cuda", engine="mujoco")
+
+
 def test_a_seed_reproduces_the_search(tracker):
     from tasks.tracking.sampling import SamplingTracker
 

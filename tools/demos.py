@@ -28,7 +28,7 @@ class DemosGenerateArgs:
     tracker: str = "sampling"
     """sampling: the sampling-based tracker (CPU); or an RL tracker checkpoint (tracker.pt), batched over --num-worlds"""
     device: str = "cpu"
-    """the RL tracker's device (the sampling tracker runs on the CPU)"""
+    """the tracker's device (cuda: the sampling tracker's rollouts are worlds of the batched simulation)"""
     num_worlds: int = 64
     """the RL tracker's (clip, attempt) pairs simulated at once"""
     action_noise: float = 1.0
@@ -98,7 +98,8 @@ def run_demos_generate(args: DemosGenerateArgs) -> int:
 
         rank, world_size = args.partition()
         if args.tracker == "sampling":
-            writer = generate_demos(clips, args.out, args.job, sampling, threads=args.threads, progress=progress, rank=rank, world_size=world_size)
+            writer = generate_demos(clips, args.out, args.job, sampling, threads=args.threads, progress=progress, rank=rank, world_size=world_size,
+                                    device=args.device)  # fmt: skip
         else:
             from tasks.tracking.rl_demos import generate_demos_rl
 

@@ -38,11 +38,15 @@ class TrackArgs:
     """different seeds give different attempts"""
     threads: int | None = None
     """CPU threads for the rollouts; None: all cores"""
+    device: str = "cpu"
+    """cpu: rollouts on MuJoCo's C library; cuda: one world per rollout of the batched simulation
+    on the GPU (give thousands of --samples)"""
     sampling: SamplingTrackerConfig = field(default_factory=SamplingTrackerConfig)
 
     def check(self) -> None:
         checks.at_least("--samples", self.samples, 1)
         checks.at_least("--threads", self.threads, 1)
+        checks.usable_device("--device", self.device)
         if not self.motions and not self.builtin:
             raise ValueError("nothing to track: give --motions or --builtin")
 
@@ -56,7 +60,7 @@ def run_track(args: TrackArgs) -> int:
     config = dataclasses.replace(args.sampling, samples=args.samples, seed=args.seed, elites=min(args.sampling.elites, args.samples))
     config.validate()
     clips = load_clips(args.motions, args.builtin)
-    tracker = SamplingTracker(config, threads=args.threads)
+    tracker = SamplingTracker(config, threads=args.threads, device=args.device)
     report_path = args.out / "track_report.json"
     report = json.loads(report_path.read_text()) if report_path.is_file() else {"clips": {}}
     try:

@@ -97,8 +97,10 @@ def generate_demos(
     stop_after_attempts: int | None = None,
     rank: int = 0,
     world_size: int = 1,
+    device: str = "cpu",
 ) -> DemoWriter:
-    """Run every (clip, attempt) not yet in ``out`` and write what it keeps. ``progress(key, kept
+    """Run every (clip, attempt) not yet in ``out`` and write what it keeps (the search on
+    ``device``: see ``SamplingTracker``). ``progress(key, kept
     items)`` is called after each attempt; ``stop_after_attempts`` ends the job early, as a kill
     would (for tests: the buffered items are not written).
 
@@ -108,12 +110,14 @@ def generate_demos(
     if not 0 <= rank < world_size:
         raise ValueError(f"rank {rank} is not one of the {world_size} ranks")
     job = {"job": dataclasses.asdict(config), "sampling": dataclasses.asdict(sampling), "fps": clips[0].fps if clips else 30.0}
+    if device != "cpu":  # another engine (float32 MuJoCo-Warp): its demos never mix with the CPU's
+        job["device"] = device
     if world_size > 1:
         job["partition"] = {"rank": rank, "world_size": world_size}
         clips, out = clips[rank::world_size], Path(out) / RANK_FOLDER.format(rank)
     writer = DemoWriter(out, job, tracker_identity(sampling), [clip.name for clip in clips], config.shard_steps)
     done = writer.attempts_done()
-    tracker = SamplingTracker(sampling, threads=threads)
+    tracker = SamplingTracker(sampling, threads=threads, device=device)
     ran = 0
     try:
         for clip in clips:

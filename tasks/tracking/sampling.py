@@ -16,16 +16,18 @@ applied and a fall the window alone would not show yet is avoided. Every parent 
 unperturbed child.
 
 On the CPU the rollouts run on MuJoCo's C library (``reaction.sim.mujoco_rollout``), whose warm
-starts are carried along, so the replay reproduces the search bit for bit.
+starts are carried along, so the replay reproduces the search bit for bit. On a GPU they run as the
+worlds of the batched simulation (``reaction.sim.batched_rollout``), one world per sample.
 
 Shapes: T frames of the clip, H = 2 persons, D = 69 hinges, B rollouts per window, E elites.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
@@ -35,6 +37,7 @@ from reaction.humanoid import skeleton as sk
 from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.motion.clip import InteractionClip
+from reaction.sim.batched_rollout import SimulationRollout
 from reaction.sim.mujoco_rollout import ContactForces, MujocoRollout, WorldState
 from reaction.sim.paired import HUMANOIDS_PER_WORLD, SimConfig
 
@@ -87,7 +90,7 @@ class SamplingResult:
     """The tracked motion of one clip: the replay of the chosen PD targets from the first state."""
 
     pd_targets: np.ndarray  # (T - 1, H, D) rad: the targets applied from frame t to t + 1
-    physics: np.ndarray  # (T, nstate) MuJoCo physics state at every frame (see MujocoRollout)
+    physics: np.ndarray  # (T, nstate) the engine's physics state at every frame (MujocoRollout, SimulationRollout)
     joint_torque: np.ndarray  # (T - 1, H, D) N*m, the PD torque at the end of each control step
     contact_forces: ContactForces  # (T - 1, H, 24, 3) N on each body, each control step's last substep
     cost: np.ndarray  # (T - 1,) tracking cost of each step (both partners)
@@ -99,11 +102,30 @@ class SamplingResult:
 class SamplingTracker:
     """Tracks two-person clips by sampling PD targets (see the module docstring)."""
 
-    def __init__(self, config: SamplingTrackerConfig = SamplingTrackerConfig(), sim: SimConfig | None = None, threads: int | None = None):
+    def __init__(
+        self,
+        config: SamplingTrackerConfig = SamplingTrackerConfig(),
+        sim: SimConfig | None = None,
+        threads: int | None = None,
+        device: str = "cpu",
+        engine: Literal["mujoco", "simulation"] | None = None,
+    ):
+        """``engine``: "mujoco" (MuJoCo's C library on ``threads`` CPU threads, the default on the
+        CPU) or "simulation" (one world per sample of the batched MuJoCo-Warp simulation on
+        ``device``, the default elsewhere: thousands of samples per window on a GPU)."""
         config.validate()
         self.config = config
-        self.sim_config = sim or SimConfig(num_worlds=1, cpu_solver="mujoco")
-        self.engine = MujocoRollout(self.sim_config, threads=threads)
+        self.sim_config = dataclasses.replace(sim or SimConfig(num_worlds=1, cpu_solver="mujoco"), device=device)
+        engine = engine or ("mujoco" if device == "cpu" else "simulation")
+        if engine == "mujoco":
+            if device != "cpu":
+                raise ValueError(f"the MuJoCo C engine runs on the CPU, not on {device!r}: use engine='simulation'")
+            self.engine = MujocoRollout(self.sim_config, threads=threads)
+        elif engine == "simulation":
+            self.engine = SimulationRollout(self.sim_config, worlds=config.samples)
+        else:
+            raise ValueError(f"engine must be 'mujoco' or 'simulation', got {engine!r}")
+        self.engine_name = engine
         self.kinematics = [HumanoidKinematics(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         geometry = [collision_points_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         self._points_b = torch.stack([p for p, _ in geometry])
