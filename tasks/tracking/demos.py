@@ -6,7 +6,8 @@ the search's perturbations, so attempts differ). An attempt whose partners both 
 the clip's end is kept whole; from one that fails, the stretch before the first failure is kept,
 ending ``margin_s`` before it, if it lasts at least ``min_window_s``. A kept item records, per
 control step and for both partners, the simulated state, the PD targets applied and the contact
-forces (see ``reaction.demos.dataset``); the sampling tracker's states are the exact replay of its targets.
+forces (see ``reaction.demos.dataset``); the sampling tracker's states are the exact replay of its
+targets.
 
 Attempts run in a fixed order and a dataset folder resumes (``DemoWriter``), so a killed job rerun
 with the same command finishes with the same shards as an uninterrupted one.
@@ -100,9 +101,9 @@ def generate_demos(
     device: str = "cpu",
 ) -> DemoWriter:
     """Run every (clip, attempt) not yet in ``out`` and write what it keeps (the search on
-    ``device``: see ``SamplingTracker``). ``progress(key, kept
-    items)`` is called after each attempt; ``stop_after_attempts`` ends the job early, as a kill
-    would (for tests: the buffered items are not written).
+    ``device``: see ``SamplingTracker``). ``progress(key, kept items)`` is called after each
+    attempt; ``stop_after_attempts`` ends the job early, as a kill would (for tests: the buffered
+    items are not written).
 
     Split over ``world_size`` processes, rank r tracks clips r, r + W, ... into
     out/rank_00r/ (a dataset of its own, resumable like any); ``merge_ranks(out)`` joins them."""

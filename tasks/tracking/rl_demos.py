@@ -10,8 +10,8 @@ the clip's first, or with ``staggered_starts`` attempt a of A starts a/A of the 
 (leaving room for the shortest kept window), so that a tracker that holds a pair for a second or
 two still yields demonstrations from the whole clip. What is kept follows ``kept_window`` as for
 the sampling tracker, and every kept item records the simulated states before each step, the
-PD targets applied at it and the partner and ground contact forces during it. A chunk stops once every world in it has left the reference or reached
-its clip's end: nothing later could be kept.
+PD targets applied at it and the partner and ground contact forces during it. A chunk stops once
+every world in it has left the reference or reached its clip's end: nothing later could be kept.
 """
 
 from __future__ import annotations
@@ -130,8 +130,9 @@ STOP_CHECK_STEPS = 15
 @torch.inference_mode()
 def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, threshold_m, seed) -> dict[str, np.ndarray]:
     """Arrays (T, W, ...) of one chunk's batched rollout; states before each step, the PD targets
-    applied at it, the contact forces during it, and the per-frame distance to the reference (T + 1, W, 2). T is the longest
-    attempt's steps, or fewer once every world has left the reference or ended its clip."""
+    applied at it, the contact forces during it, and the per-frame distance to the reference
+    (T + 1, W, 2). T is the longest attempt's steps, or fewer once every world has left the
+    reference or ended its clip."""
     device = env.device
     clip_ids = [c for c, _ in chunk] + [chunk[-1][0]] * (worlds - len(chunk))
     first = list(chunk_starts) + [chunk_starts[-1]] * (worlds - len(chunk))
