@@ -8,8 +8,8 @@ Layout of a dataset folder:
 An item is one kept stretch of one tracking attempt: per control step t (leading axis T) and
 person (axis H = 2), the simulated state before the step, the PD targets applied at it, the contact
 forces on each body during it (from the partner and from the ground, the step's last physics
-substep), and the reference frame it tracked. Shards hold whole items, in the order they were added, and close once
-they hold ``shard_steps`` steps. Why .npy folders: a reader memory-maps them (no decompression, no
+substep), and the reference frame it tracked. Shards hold whole items, in the order they were
+added, and close once they hold ``shard_steps`` steps. Why .npy folders: a reader memory-maps them (no decompression, no
 loading of what a batch does not touch), and a shard is written in a temporary folder that is
 renamed into place, so a killed job never leaves half a shard under a shard's name.
 
@@ -58,8 +58,9 @@ STEP_ARRAYS: dict[str, tuple[tuple[int, ...], str]] = {
 }
 REFERENCE_FRAME = "reference_frame"  # (T,) int32: the clip frame of the state at step t
 FORCE_LIMIT_N = 65000.0
-"""contact forces are stored in float16 (relative precision 1e-3, half the bytes of the states
-again otherwise) and saturate at this magnitude per component, under float16's largest value"""
+"""contact forces are stored in float16 (relative precision 1e-3; in float32 they would make a
+stored step half as large again) and saturate at this magnitude per component, under float16's
+largest value"""
 
 
 class DemoDataError(ValueError):
