@@ -58,9 +58,8 @@ STEP_ARRAYS: dict[str, tuple[tuple[int, ...], str]] = {
 }
 REFERENCE_FRAME = "reference_frame"  # (T,) int32: the clip frame of the state at step t
 FORCE_LIMIT_N = 65000.0
-"""contact forces are stored in float16 (relative precision 1e-3; in float32 they would make a
-stored step half as large again) and saturate at this magnitude per component, under float16's
-largest value"""
+"""contact forces are stored in float16 (relative precision 1e-3; float32 would make a stored step
+a quarter larger) and saturate at this magnitude per component, under float16's largest value"""
 
 
 class DemoDataError(ValueError):
