@@ -20,7 +20,8 @@ class TrackArgs:
 
     Writes one rollout per clip, OUT/<clip>_tracked.npz: the simulated motion in the canonical
     clip format, plus the per-step PD targets (extra array pd_targets, (2, T-1, 69) rad), the PD
-    torques and the tracking cost; and OUT/track_report.json with success, G-MPJPE and time per
+    torques, the contact forces (partner_force_w, ground_force_w, (2, T-1, 24, 3) N) and the
+    tracking cost; and OUT/track_report.json with success, G-MPJPE and time per
     clip (merged into an earlier report in OUT). `physreaction eval tracker --rollouts OUT` scores
     them like the RL tracker's."""
 

@@ -23,9 +23,16 @@ import numpy as np
 import torch
 
 from reaction.humanoid import skeleton as sk
-from reaction.math import quat_apply
 from reaction.sim.mujoco_rollout import ContactForces, HumanoidCoordinates, WorldState
-from reaction.sim.paired import COORDS_PER_HUMANOID, DOFS_PER_HUMANOID, HUMANOIDS_PER_WORLD, PairedSimulation, SimConfig, SimState
+from reaction.sim.paired import (
+    COORDS_PER_HUMANOID,
+    DOFS_PER_HUMANOID,
+    HUMANOIDS_PER_WORLD,
+    PairedSimulation,
+    SimConfig,
+    SimState,
+    com_minus_origin_velocity,
+)
 
 
 class SimulationRollout:
@@ -63,8 +70,7 @@ class SimulationRollout:
         quat = as64(root_quat_w, (H, 4))
         quat = quat / quat.norm(dim=-1, keepdim=True)
         ang_vel = as64(root_ang_vel_w, (H, 3))
-        # Newton's free joint moves with the pelvis COM; the project's root velocity is the origin's.
-        com_vel = as64(root_lin_vel_w, (H, 3)) + torch.cross(ang_vel, quat_apply(quat, self._pelvis_com_b), dim=-1)
+        com_vel = as64(root_lin_vel_w, (H, 3)) + com_minus_origin_velocity(quat, ang_vel, self._pelvis_com_b)
         joint_q = torch.cat([as64(root_pos_w, (H, 3)), quat, as64(joint_angles, (H, sk.NUM_DOFS))], dim=-1)
         joint_qd = torch.cat([com_vel, ang_vel, as64(joint_velocities, (H, sk.NUM_DOFS))], dim=-1)
         # Through float32, as the simulation will hold them, so that states compare exactly.
@@ -79,8 +85,7 @@ class SimulationRollout:
         joint_qd = physics[..., self._coords :].reshape(*lead, H, DOFS_PER_HUMANOID)
         quat = torch.from_numpy(np.ascontiguousarray(joint_q[..., 3:7]))
         ang_vel = torch.from_numpy(np.ascontiguousarray(joint_qd[..., 3:6]))
-        com_offset = quat_apply(quat, self._pelvis_com_b.expand(*lead, H, 3))
-        origin_vel = joint_qd[..., 0:3] - torch.cross(ang_vel, com_offset, dim=-1).numpy()
+        origin_vel = joint_qd[..., 0:3] - com_minus_origin_velocity(quat, ang_vel, self._pelvis_com_b.expand(*lead, H, 3)).numpy()
         return HumanoidCoordinates(
             root_pos_w=joint_q[..., 0:3],
             root_quat_w=joint_q[..., 3:7],

@@ -50,6 +50,12 @@ class SimState:
     ground_force_w: torch.Tensor  # (n, H, 24, 3)
 
 
+def com_minus_origin_velocity(body_quat_w: torch.Tensor, ang_vel_w: torch.Tensor, com_b: torch.Tensor) -> torch.Tensor:
+    """(..., 3) velocity of a body's COM minus that of its origin (m/s): omega x (R com_b). Newton's
+    free joint moves with the pelvis COM, the project's root velocity is the pelvis origin's."""
+    return torch.cross(ang_vel_w, quat_apply(body_quat_w, com_b), dim=-1)
+
+
 class SimulationInputError(ValueError):
     """A caller handed the simulation a tensor or index it cannot accept."""
 
@@ -284,8 +290,7 @@ class PairedSimulation:
     @property
     def body_lin_vel_w(self) -> torch.Tensor:
         """(W, H, 24, 3) linear velocity of each body's origin (m/s); computed from the COM twist."""
-        com_offset_w = quat_apply(self.body_quat_w, self.body_com_b)
-        return self.body_twist_w[..., :3] - torch.cross(self.body_ang_vel_w, com_offset_w, dim=-1)
+        return self.body_twist_w[..., :3] - com_minus_origin_velocity(self.body_quat_w, self.body_ang_vel_w, self.body_com_b)
 
     @property
     def root_pos_w(self) -> torch.Tensor:
@@ -430,9 +435,7 @@ class PairedSimulation:
         """
         mask = world_mask.reshape(self.num_worlds, 1, 1)
         root_quat_w = root_quat_w / root_quat_w.norm(dim=-1, keepdim=True)
-        # Newton's free-joint velocity is referenced at the pelvis COM.
-        pelvis_com_w = quat_apply(root_quat_w, self.body_com_b[:, :, 0])
-        root_com_vel_w = root_lin_vel_w + torch.cross(root_ang_vel_w, pelvis_com_w, dim=-1)
+        root_com_vel_w = root_lin_vel_w + com_minus_origin_velocity(root_quat_w, root_ang_vel_w, self.body_com_b[:, :, 0])
         new_q = torch.cat([root_pos_w, root_quat_w, joint_angles], dim=-1)
         new_qd = torch.cat([root_com_vel_w, root_ang_vel_w, joint_velocities], dim=-1)
         self.joint_q.copy_(torch.where(mask, new_q, self.joint_q))
