@@ -65,7 +65,10 @@ def _config(demos, out, steps=200, **changes) -> ReactorTrainingConfig:
         demos=demos,
         out=out,
         data=ReactorDataConfig(validation_clips=VALIDATION),
-        vae=VaeConfig(steps=steps, batch_size=128, hidden=(128, 128), state_latent=32, action_latent=16),
+        # 300-step VAEs on a few demos: at the default KL weight (1e-5, chosen for millimetre
+        # latents on real data) F ranked 39-48% of this test's validation samples first, at 1e-3
+        # more than half.
+        vae=VaeConfig(steps=steps, batch_size=128, hidden=(128, 128), state_latent=32, action_latent=16, kl_weight=1e-3),
         fdm=FdmConfig(steps=steps, batch_size=128, hidden=(128, 128)),
         policy=PolicyConfig(steps=steps, batch_size=128, hidden=(128, 128), fdm_horizons=(1, 3)),
         igsl=IgslConfig(rounds=1, clusters=2, specialist_steps=steps // 4, distill_steps=steps // 4),
@@ -112,6 +115,47 @@ def test_features_are_split_by_clip_and_in_the_persons_frames(demos):
     sim = data.train.sim_input[has_next]
     assert torch.allclose(sim[..., 144:288], data.train.state[has_next], atol=1e-6)  # the reactor part is its own state
     assert not torch.equal(sim[..., :144], data.train.state[has_next].flip(1))  # the actor is in the reactor's frame
+
+
+def test_mirrored_features_are_the_features_of_the_mirrored_pose():
+    from reaction.humanoid import skeleton as sk
+    from reaction.humanoid.kinematics import HumanoidKinematics
+    from reaction.learning.states import body_states, human_state, mirror_action, mirror_state
+
+    generator = torch.Generator().manual_seed(1)
+    draw = lambda *shape: torch.randn(*shape, generator=generator, dtype=torch.float64)  # noqa: E731
+    lower, upper = (torch.from_numpy(limit).double() for limit in (sk.DOF_LOWER_RAD, sk.DOF_UPPER_RAD))
+    angles, rates = torch.minimum(torch.maximum(0.4 * draw(4, 69), lower), upper), draw(4, 69)
+    yaw = 0.5 * draw(4, 1)
+    quat = torch.cat([torch.zeros(4, 2, dtype=torch.float64), torch.sin(yaw / 2), torch.cos(yaw / 2)], dim=-1)
+    pos, lin_vel, ang_vel = draw(4, 3), draw(4, 3), draw(4, 3)
+    kinematics = HumanoidKinematics(dtype=torch.float64)
+    state = human_state(*body_states(kinematics, pos, quat, lin_vel, ang_vel, angles, rates), pos, quat)
+    # The same motion mirrored in the world (across its x-z plane): y of vectors negated, and of
+    # rotations x and z (axial vectors).
+    flip_vector, flip_axial = torch.tensor([1.0, -1.0, 1.0]).double(), torch.tensor([-1.0, 1.0, -1.0]).double()
+    quat_mirrored = quat * torch.cat([flip_axial, torch.ones(1).double()])
+    mirrored_pose = body_states(kinematics, pos * flip_vector, quat_mirrored, lin_vel * flip_vector, ang_vel * flip_axial,
+                                mirror_action(angles), mirror_action(rates))  # fmt: skip
+    expected = human_state(*mirrored_pose, pos * flip_vector, quat_mirrored)
+    # SMPL's neutral body is symmetric to about a centimetre (14 mm at the head, at rest); a pose
+    # mirrored without mirroring its hinges is off by decimetres.
+    error = (mirror_state(state) - expected)[:, :72].abs()
+    assert error.max() < 0.02 and error.mean() < 0.005
+    unmirrored_hinges = body_states(kinematics, pos * flip_vector, quat_mirrored, lin_vel * flip_vector, ang_vel * flip_axial, angles, rates)
+    assert (mirror_state(state) - human_state(*unmirrored_hinges, pos * flip_vector, quat_mirrored))[:, :72].abs().max() > 0.1
+    assert torch.equal(mirror_state(mirror_state(state)), state) and torch.equal(mirror_action(mirror_action(angles)), angles)
+
+
+def test_training_items_enter_twice_once_mirrored(demos):
+    from reaction.learning.states import mirror_state
+
+    plain = load_reactor_data(demos, ReactorDataConfig(validation_clips=VALIDATION, mirror=False))
+    data = load_reactor_data(demos, ReactorDataConfig(validation_clips=VALIDATION))
+    assert data.train.steps == 2 * plain.train.steps and data.validation.steps == plain.validation.steps
+    assert not data.validation.mirrored.any() and int(data.train.mirrored.sum()) == plain.train.steps
+    assert torch.equal(data.train.state[data.train.mirrored], mirror_state(plain.train.state))
+    assert torch.equal(data.train.step_in_item[data.train.mirrored], plain.train.step_in_item)
 
 
 def test_every_stage_learns_and_the_checkpoint_reloads_to_the_same_actions(demos, tmp_path):

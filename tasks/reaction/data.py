@@ -3,7 +3,8 @@
 Every demo step of every kept item becomes, for both persons h: its canonical state (own frame),
 its PD targets, and, taking h as the reactor and the other person as the actor, the policy's input
 s_sim (actor now, reactor now, actor next, in the reactor's frame). Both role assignments are used,
-as the demos track both partners. The split into training and validation is by clip, never by
+as the demos track both partners, and every training item also enters as its left-right mirror
+image (``ReactorDataConfig.mirror``). The split into training and validation is by clip, never by
 step, so validation numbers come from motions the models never saw.
 
 The features are computed once and held as tensors on the training device: at the scale of the
@@ -23,7 +24,7 @@ import torch
 from reaction.demos import DemoDataError, DemoDataset
 from reaction.humanoid import skeleton as sk
 from reaction.humanoid.kinematics import HumanoidKinematics
-from reaction.learning.states import STATE_FEATURES, body_states, human_state, policy_input
+from reaction.learning.states import STATE_FEATURES, body_states, human_state, mirror_action, mirror_state, policy_input
 
 PERSONS = 2
 NUM_ACTIONS = sk.NUM_DOFS
@@ -38,6 +39,10 @@ class ReactorDataConfig:
     """share of the training clips' items used (the 20%-of-data ablation: 0.2), drawn with the seed"""
     pose_noise_m: float = 0.0
     """std of Gaussian noise on the training states' body positions (m; the noise ablation: 0.01, 0.05)"""
+    mirror: bool = True
+    """training items also enter as their left-right mirror image (states and PD targets, both
+    persons; ``reaction.learning.states.mirror_state`` / ``mirror_action``): twice the poses for
+    models that learn from a dozen clips. Validation items never."""
     seed: int = 0
 
     def check(self) -> None:
@@ -60,6 +65,7 @@ class ReactorSplit:
     steps_left: torch.Tensor  # (N,) steps after this one within its item
     clip_index: torch.Tensor  # (N,) into clips
     item_index: torch.Tensor  # (N,) the item of the dataset the step belongs to
+    mirrored: torch.Tensor  # (N,) bool: the step is of the item's left-right mirror image
 
     @property
     def steps(self) -> int:
@@ -88,7 +94,7 @@ class ReactorSplit:
     def step_in_item(self) -> torch.Tensor:
         """(N,) index of each step within its item."""
         first = torch.ones_like(self.item_index, dtype=torch.bool)
-        first[1:] = self.item_index[1:] != self.item_index[:-1]
+        first[1:] = (self.item_index[1:] != self.item_index[:-1]) | (self.mirrored[1:] != self.mirrored[:-1])
         item_start = torch.cummax(torch.where(first, torch.arange(self.steps, device=first.device), 0), dim=0).values
         return torch.arange(self.steps, device=first.device) - item_start
 
@@ -179,7 +185,11 @@ def load_reactor_data(folder, config: ReactorDataConfig = ReactorDataConfig(), d
             features = item_split_features(kinematics, arrays, noise, generator, device)
         steps = features[0].shape[0]
         steps_left = torch.arange(steps - 1, -1, -1, device=device)
-        parts[is_validation].append((*features, steps_left, clips.index(item["clip"]), index))
+        parts[is_validation].append((*features, steps_left, clips.index(item["clip"]), index, False))
+        if config.mirror and not is_validation:
+            state, action, sim_input = features
+            mirrored = (mirror_state(state), mirror_action(action), mirror_state(sim_input))
+            parts[False].append((*mirrored, steps_left, clips.index(item["clip"]), index, True))
     if not parts[False]:
         raise DemoDataError(f"{folder}: no training items left (training fraction {config.training_fraction})")
     if not parts[True]:
@@ -194,7 +204,10 @@ def load_reactor_data(folder, config: ReactorDataConfig = ReactorDataConfig(), d
         item_index = torch.repeat_interleave(
             torch.tensor([row[5] for row in rows], device=device), torch.tensor(counts, device=device)
         )
-        return ReactorSplit(clips, cat(0), cat(1), cat(2), cat(3), clip_index, item_index)
+        mirrored = torch.repeat_interleave(
+            torch.tensor([row[6] for row in rows], device=device), torch.tensor(counts, device=device)
+        )
+        return ReactorSplit(clips, cat(0), cat(1), cat(2), cat(3), clip_index, item_index, mirrored)
 
     checksums = [shard["sha256"] for shard in dataset.shards]
     data_hash = hashlib.sha256(json.dumps({"shards": checksums, "config": asdict(config)}, sort_keys=True).encode()).hexdigest()[

@@ -48,9 +48,16 @@ class VaeConfig:
     steps: int = 3000
     batch_size: int = 1024
     learning_rate: float = 1e-3
-    kl_weight: float = 1e-3
+    kl_weight: float = 1e-5
+    """weight of the KL term against the mean squared normalised reconstruction. The FDM's
+    positives and negatives are encoded states one control step (about 17 mm of body motion)
+    apart, so the latent must keep millimetres: at 1e-3 the KL held the state VAE at 29 mm on
+    the validation clips (22 mm at 1e-5)"""
     state_latent: int = 64
-    action_latent: int = 32
+    action_latent: int = 64
+    """the 69 PD targets need about as many: with 32 the action VAE missed them by 0.087 rad on
+    the validation clips (0.026 with 64), and the FDM, which sees the action only through this
+    latent, ranked the true next state first for 70% of them instead of 90%"""
     hidden: tuple[int, ...] = (512, 512)
 
 
@@ -432,7 +439,7 @@ def window_features(state_vae: VAE, split: ReactorSplit, window_steps: int) -> t
     """Each step's window id (N,) and each window's feature (W, 2 * latent): the mean state
     embedding of both persons over the window (the interaction, not one person's pose)."""
     position = split.step_in_item
-    keys = split.item_index * 1_000_000 + position // window_steps
+    keys = (2 * split.item_index + split.mirrored.long()) * 1_000_000 + position // window_steps
     _, window_of_step = torch.unique(keys, return_inverse=True)
     embedding = state_vae.embed(split.state).flatten(-2)  # (N, 2 * latent)
     windows = int(window_of_step.max()) + 1
@@ -536,7 +543,7 @@ def train_igsl(context: StageContext) -> dict[str, float]:
 
 
 def _write_clusters(path: Path, split: ReactorSplit, window_of_step: torch.Tensor, labels: np.ndarray) -> None:
-    """clusters.json: per cluster, its windows as (clip, item, first step of the window in the item)."""
+    """clusters.json: per cluster, its windows as (clip, item, mirrored, first step of the window in the item)."""
     first = torch.ones_like(window_of_step, dtype=torch.bool)
     first[1:] = window_of_step[1:] != window_of_step[:-1]
     rows = first.nonzero().squeeze(-1).tolist()
@@ -545,6 +552,7 @@ def _write_clusters(path: Path, split: ReactorSplit, window_of_step: torch.Tenso
     for row in rows:
         window = int(window_of_step[row])
         members.setdefault(int(labels[window]), []).append({"clip": split.clips[int(split.clip_index[row])], "item": int(split.item_index[row]),
+                                                             "mirrored": bool(split.mirrored[row]),
                                                              "start_step": int(positions[row])})  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps({str(k): members[k] for k in sorted(members)}, indent=1) + "\n")
