@@ -142,7 +142,9 @@ def test_mirrored_features_are_the_features_of_the_mirrored_pose():
     # mirrored without mirroring its hinges is off by decimetres.
     error = (mirror_state(state) - expected)[:, :72].abs()
     assert error.max() < 0.02 and error.mean() < 0.005
-    unmirrored_hinges = body_states(kinematics, pos * flip_vector, quat_mirrored, lin_vel * flip_vector, ang_vel * flip_axial, angles, rates)
+    unmirrored_hinges = body_states(
+        kinematics, pos * flip_vector, quat_mirrored, lin_vel * flip_vector, ang_vel * flip_axial, angles, rates
+    )
     assert (mirror_state(state) - human_state(*unmirrored_hinges, pos * flip_vector, quat_mirrored))[:, :72].abs().max() > 0.1
     assert torch.equal(mirror_state(mirror_state(state)), state) and torch.equal(mirror_action(mirror_action(angles)), angles)
 
