@@ -55,6 +55,8 @@ class ReactorAblationsArgs:
     forecast_policy_steps: int | None = None
     """policy steps of the forecasting ablations (each chains the policy K times; default: --policy-steps)"""
     batch_size: int = 1024
+    mirror: bool = False
+    """every run also trains on the left-right mirrored training items (`train reactor --data.mirror`)"""
     threads: int = 1
     ablations: tuple[str, ...] = field(default_factory=lambda: tuple(ABLATIONS))
     json: Path | None = None
@@ -62,7 +64,7 @@ class ReactorAblationsArgs:
 
 def _config(args: ReactorAblationsArgs, out: Path, igsl_rounds: int) -> ReactorTrainingConfig:
     return ReactorTrainingConfig(
-        demos=args.demos, out=out, data=ReactorDataConfig(validation_clips=args.validation_clips),
+        demos=args.demos, out=out, data=ReactorDataConfig(validation_clips=args.validation_clips, mirror=args.mirror),
         vae=VaeConfig(steps=args.vae_steps, batch_size=args.batch_size), fdm=FdmConfig(steps=args.fdm_steps, batch_size=args.batch_size),
         policy=PolicyConfig(steps=args.policy_steps, batch_size=args.batch_size),
         igsl=IgslConfig(rounds=igsl_rounds, specialist_steps=args.specialist_steps, distill_steps=args.distill_steps),

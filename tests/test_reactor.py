@@ -153,7 +153,7 @@ def test_training_items_enter_twice_once_mirrored(demos):
     from reaction.learning.states import mirror_state
 
     plain = load_reactor_data(demos, ReactorDataConfig(validation_clips=VALIDATION, mirror=False))
-    data = load_reactor_data(demos, ReactorDataConfig(validation_clips=VALIDATION))
+    data = load_reactor_data(demos, ReactorDataConfig(validation_clips=VALIDATION, mirror=True))
     assert data.train.steps == 2 * plain.train.steps and data.validation.steps == plain.validation.steps
     assert not data.validation.mirrored.any() and int(data.train.mirrored.sum()) == plain.train.steps
     assert torch.equal(data.train.state[data.train.mirrored], mirror_state(plain.train.state))

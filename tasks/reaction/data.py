@@ -3,8 +3,8 @@
 Every demo step of every kept item becomes, for both persons h: its canonical state (own frame),
 its PD targets, and, taking h as the reactor and the other person as the actor, the policy's input
 s_sim (actor now, reactor now, actor next, in the reactor's frame). Both role assignments are used,
-as the demos track both partners, and every training item also enters as its left-right mirror
-image (``ReactorDataConfig.mirror``). The split into training and validation is by clip, never by
+as the demos track both partners; with ``ReactorDataConfig.mirror`` every training item also
+enters as its left-right mirror image. The split into training and validation is by clip, never by
 step, so validation numbers come from motions the models never saw.
 
 The features are computed once and held as tensors on the training device: at the scale of the
@@ -39,10 +39,12 @@ class ReactorDataConfig:
     """share of the training clips' items used (the 20%-of-data ablation: 0.2), drawn with the seed"""
     pose_noise_m: float = 0.0
     """std of Gaussian noise on the training states' body positions (m; the noise ablation: 0.01, 0.05)"""
-    mirror: bool = True
+    mirror: bool = False
     """training items also enter as their left-right mirror image (states and PD targets, both
-    persons; ``reaction.learning.states.mirror_state`` / ``mirror_action``): twice the poses for
-    models that learn from a dozen clips. Validation items never."""
+    persons; ``reaction.learning.states.mirror_state`` / ``mirror_action``), validation items
+    never. Twice the poses: on the salsa demos the FDM's held-out top-1 rises from 90.0% to 91.8%
+    and the reactor's jerk falls by a third, but its FVD rises from 25,200 to 28,100 (README),
+    plausibly because a couple dance has a handedness that mirroring breaks. Off by default."""
     seed: int = 0
 
     def check(self) -> None:

@@ -56,8 +56,8 @@ class VaeConfig:
     state_latent: int = 64
     action_latent: int = 64
     """the 69 PD targets need about as many: with 32 the action VAE missed them by 0.087 rad on
-    the validation clips (0.026 with 64), and the FDM, which sees the action only through this
-    latent, ranked the true next state first for 70% of them instead of 90%"""
+    the validation clips (0.025 with 64), and the FDM, which sees the action only through this
+    latent, ranked the true next state first for 70% of them instead of 90% (KL 1e-5 both)"""
     hidden: tuple[int, ...] = (512, 512)
 
 
