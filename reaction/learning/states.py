@@ -101,7 +101,7 @@ def mirror_action(action: torch.Tensor) -> torch.Tensor:
     the root's at rest, so mirroring across the x-z plane turns Rx(a) Ry(b) Rz(c) into
     Rx(-a) Ry(b) Rz(-c) of the twin body (as the right side's joint ranges mirror the left's)."""
     hinges = action.unflatten(-1, (sk.NUM_BODIES - 1, 3))
-    twin = [body - 1 for body in MIRRORED_BODY[1:]]
+    twin = [body - 1 for body in MIRRORED_BODY[1:]]  # hinge triples are numbered from body 1
     sign = torch.tensor([-1.0, 1.0, -1.0], dtype=action.dtype, device=action.device)
     return (hinges[..., twin, :] * sign).flatten(-2)
 

@@ -198,18 +198,13 @@ def load_reactor_data(folder, config: ReactorDataConfig = ReactorDataConfig(), d
         raise DemoDataError(f"{folder}: the validation clips have no items")
 
     def split(rows) -> ReactorSplit:
-        cat = lambda k: torch.cat([row[k] for row in rows])
-        counts = [row[0].shape[0] for row in rows]
-        clip_index = torch.repeat_interleave(
-            torch.tensor([row[4] for row in rows], device=device), torch.tensor(counts, device=device)
-        )
-        item_index = torch.repeat_interleave(
-            torch.tensor([row[5] for row in rows], device=device), torch.tensor(counts, device=device)
-        )
-        mirrored = torch.repeat_interleave(
-            torch.tensor([row[6] for row in rows], device=device), torch.tensor(counts, device=device)
-        )
-        return ReactorSplit(clips, cat(0), cat(1), cat(2), cat(3), clip_index, item_index, mirrored)
+        counts = torch.tensor([row[0].shape[0] for row in rows], device=device)
+
+        def per_step(k):  # a per-item value (clip, item, mirrored) repeated over the item's steps
+            return torch.repeat_interleave(torch.tensor([row[k] for row in rows], device=device), counts)
+
+        cat = lambda k: torch.cat([row[k] for row in rows])  # noqa: E731
+        return ReactorSplit(clips, cat(0), cat(1), cat(2), cat(3), per_step(4), per_step(5), per_step(6))
 
     checksums = [shard["sha256"] for shard in dataset.shards]
     data_hash = hashlib.sha256(json.dumps({"shards": checksums, "config": asdict(config)}, sort_keys=True).encode()).hexdigest()[

@@ -52,7 +52,7 @@ class VaeConfig:
     """weight of the KL term against the mean squared normalised reconstruction. The FDM's
     positives and negatives are encoded states one control step (about 17 mm of body motion)
     apart, so the latent must keep millimetres: at 1e-3 the KL held the state VAE at 29 mm on
-    the validation clips (22 mm at 1e-5)"""
+    the validation clips (23 mm at 1e-5)"""
     state_latent: int = 64
     action_latent: int = 64
     """the 69 PD targets need about as many: with 32 the action VAE missed them by 0.087 rad on
