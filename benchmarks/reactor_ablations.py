@@ -33,6 +33,8 @@ ABLATIONS: dict[str, dict] = {
     "pose_noise_0.01": {"data": {"pose_noise_m": 0.01}},
     "pose_noise_0.05": {"data": {"pose_noise_m": 0.05}},
     "data_20pct": {"data": {"training_fraction": 0.2}},
+    # The forecasting runs' own reference: the main FDM term (one step ahead) at their policy steps.
+    "forecast_1": {"policy": {"fdm_horizons": (1,)}},
     "forecast_k": {"policy": {"fdm_horizons": "K"}},
     "forecast_1_and_k": {"policy": {"fdm_horizons": "1K"}},
 }

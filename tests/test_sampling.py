@@ -88,6 +88,16 @@ def test_window_search_tracks_better_than_plain_reference_pd_and_replays_exactly
     assert np.abs(sim.root_pos_w[0].numpy() - expected).max() < 1e-4  # float32 state there, float64 here
 
 
+def test_a_fallen_partner_does_not_decide_which_samples_are_kept(tracker):
+    """Ranked by the sum, the sample whose fallen partner is a little less far off would win; the
+    ranking score keeps the one that tracks the standing partner five times better."""
+    partner_cost = np.array([[100.0, 0.2], [95.0, 1.0]])  # (samples, partners)
+    assert partner_cost.sum(-1).argmin() == 1
+    assert tracker.ranking_score(partner_cost).argmin() == 0
+    # With both partners tracking, halving one partner's cost still ranks first.
+    assert tracker.ranking_score(np.array([[0.4, 0.4], [0.2, 0.4]])).argmin() == 1
+
+
 def test_mujoco_rollout_contact_forces_are_the_paired_simulations():
     """Both backends sort contacts into the same per-body partner and ground forces (the demo
     datasets record them from either): arm in arm, the hands touch in the first step."""

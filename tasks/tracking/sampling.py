@@ -73,6 +73,11 @@ class SamplingTrackerConfig:
     """per (rad/s)^2 of the mean squared hinge velocity error"""
     effort_weight: float = 0.1
     """per rad^2 of the mean squared offset of the PD targets from the reference"""
+    partner_cost_scale: float = 0.1
+    """samples are ranked by sum over partners of log(1 + cost / scale), i.e. by the product of the
+    partners' costs, not by their sum: once one partner has fallen, its large cost would otherwise
+    decide the ranking and the other's offsets would drift at random (high_five, 128 samples: the
+    reactor stays up to the end of the clip, 4.5 s, against 2.4 s ranked by the sum)"""
 
     def validate(self) -> None:
         if min(self.samples, self.elites, self.window_steps, self.horizon_windows) < 1:
@@ -83,6 +88,8 @@ class SamplingTrackerConfig:
             raise ValueError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
         if self.noise_rad < 0 or not 0.0 <= self.carry <= 1.0:
             raise ValueError(f"noise must be >= 0 and carry within [0, 1], got {self.noise_rad}, {self.carry}")
+        if self.partner_cost_scale <= 0:
+            raise ValueError(f"partner cost scale must be positive, got {self.partner_cost_scale}")
 
 
 @dataclass
@@ -162,6 +169,10 @@ class SamplingTracker:
     def step_cost(self, physics: np.ndarray, offsets: np.ndarray, clip: InteractionClip, frames: np.ndarray) -> np.ndarray:
         """Tracking cost (..., T) of states (..., T, nstate) at clip ``frames`` (T,), reached under
         target offsets (..., T, H, D) from the reference; summed over both partners."""
+        return self.partner_step_cost(physics, offsets, clip, frames).sum(-1)
+
+    def partner_step_cost(self, physics: np.ndarray, offsets: np.ndarray, clip: InteractionClip, frames: np.ndarray) -> np.ndarray:
+        """Tracking cost (..., T, H) of each partner (arguments as ``step_cost``)."""
         cfg = self.config
         body_pos, body_quat, joint_vel = self.body_states(physics)
         ref_pos = torch.from_numpy(np.moveaxis(clip.body_pos_w[:, frames], 0, 1)).double()  # (T, H, 24, 3)
@@ -180,7 +191,11 @@ class SamplingTracker:
             + cfg.joint_velocity_weight * velocity_error
             + cfg.effort_weight * effort
         )
-        return cost.sum(-1).numpy()
+        return cost.numpy()
+
+    def ranking_score(self, partner_cost: np.ndarray) -> np.ndarray:
+        """(...,) score to rank samples by (lower is better) from the partners' costs (..., H)."""
+        return np.log1p(partner_cost / self.config.partner_cost_scale).sum(-1)
 
     # ------------------------------------------------------------------------------------------
     def track(self, clip: InteractionClip, progress=None, seed: int | None = None) -> SamplingResult:
@@ -214,8 +229,8 @@ class SamplingTracker:
             targets = reference_angles[target_frames][None] + offsets
             states = self.engine.rollout(elites.take(parents), targets)
             rollouts += cfg.samples * horizon
-            cost = self.step_cost(states, offsets, clip, target_frames).sum(-1)  # (B,)
-            keep = np.argsort(cost, kind="stable")[: cfg.elites]
+            partner_cost = self.partner_step_cost(states, offsets, clip, target_frames).sum(-2)  # (B, H)
+            keep = np.argsort(self.ranking_score(partner_cost), kind="stable")[: cfg.elites]
             parent_keep, plan_keep = parents[keep], plans[keep]
             window_targets = reference_angles[target_frames[:steps]][None] + self._plan_offsets(plan_keep, steps)
             # The kept plans' first window is committed, stepped once more for the warm starts.
@@ -226,7 +241,7 @@ class SamplingTracker:
             if progress is not None:
                 progress(steps)
         # Trace the best final elite back to the first frame.
-        chosen = 0  # elites are sorted by their last window's cost
+        chosen = 0  # elites are sorted by their last window's score
         windows = []
         for parent_of, window_targets in reversed(history):
             windows.append(window_targets[chosen])
