@@ -94,7 +94,7 @@ def test_a_fallen_partner_does_not_decide_which_samples_are_kept(tracker):
     partner_cost = np.array([[100.0, 0.2], [95.0, 1.0]])  # (samples, partners)
     assert partner_cost.sum(-1).argmin() == 1
     assert tracker.ranking_score(partner_cost).argmin() == 0
-    # With both partners tracking, halving one partner's cost still ranks first.
+    # With both partners tracking, the ranking is the sum's.
     assert tracker.ranking_score(np.array([[0.4, 0.4], [0.2, 0.4]])).argmin() == 1
 
 

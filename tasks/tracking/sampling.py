@@ -73,11 +73,13 @@ class SamplingTrackerConfig:
     """per (rad/s)^2 of the mean squared hinge velocity error"""
     effort_weight: float = 0.1
     """per rad^2 of the mean squared offset of the PD targets from the reference"""
-    partner_cost_scale: float = 0.1
-    """samples are ranked by sum over partners of log(1 + cost / scale), i.e. by the product of the
-    partners' costs, not by their sum: once one partner has fallen, its large cost would otherwise
-    decide the ranking and the other's offsets would drift at random (high_five, 128 samples: the
-    reactor stays up to the end of the clip, 4.5 s, against 2.4 s ranked by the sum)"""
+    partner_cost_saturation: float = 10.0
+    """samples are ranked by the sum over partners of s * (1 - exp(-cost / s)) with s this value
+    (the cost over a sample's horizon): the plain sum while both partners track (below 1 then), but
+    once one partner has fallen (high_five's actor: 15 after 0.5 s, hundreds later) its cost
+    saturates and the other's decides; ranked by the plain sum, the other's offsets drift at random (high_five, 128 samples:
+    the reactor stays up to the end, 4.5 s, against 2.4 s; ranking by the product of the costs
+    did as well there, but lost the end of wave_and_wave_back)"""
 
     def validate(self) -> None:
         if min(self.samples, self.elites, self.window_steps, self.horizon_windows) < 1:
@@ -88,8 +90,8 @@ class SamplingTrackerConfig:
             raise ValueError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
         if self.noise_rad < 0 or not 0.0 <= self.carry <= 1.0:
             raise ValueError(f"noise must be >= 0 and carry within [0, 1], got {self.noise_rad}, {self.carry}")
-        if self.partner_cost_scale <= 0:
-            raise ValueError(f"partner cost scale must be positive, got {self.partner_cost_scale}")
+        if self.partner_cost_saturation <= 0:
+            raise ValueError(f"partner cost saturation must be positive, got {self.partner_cost_saturation}")
 
 
 @dataclass
@@ -171,7 +173,9 @@ class SamplingTracker:
         target offsets (..., T, H, D) from the reference; summed over both partners."""
         return self.partner_step_cost(physics, offsets, clip, frames).sum(-1)
 
-    def partner_step_cost(self, physics: np.ndarray, offsets: np.ndarray, clip: InteractionClip, frames: np.ndarray) -> np.ndarray:
+    def partner_step_cost(
+        self, physics: np.ndarray, offsets: np.ndarray, clip: InteractionClip, frames: np.ndarray
+    ) -> np.ndarray:
         """Tracking cost (..., T, H) of each partner (arguments as ``step_cost``)."""
         cfg = self.config
         body_pos, body_quat, joint_vel = self.body_states(physics)
@@ -195,7 +199,8 @@ class SamplingTracker:
 
     def ranking_score(self, partner_cost: np.ndarray) -> np.ndarray:
         """(...,) score to rank samples by (lower is better) from the partners' costs (..., H)."""
-        return np.log1p(partner_cost / self.config.partner_cost_scale).sum(-1)
+        saturation = self.config.partner_cost_saturation
+        return (saturation * -np.expm1(-partner_cost / saturation)).sum(-1)
 
     # ------------------------------------------------------------------------------------------
     def track(self, clip: InteractionClip, progress=None, seed: int | None = None) -> SamplingResult:
