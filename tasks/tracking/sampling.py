@@ -74,12 +74,12 @@ class SamplingTrackerConfig:
     effort_weight: float = 0.1
     """per rad^2 of the mean squared offset of the PD targets from the reference"""
     partner_cost_saturation: float = 10.0
-    """samples are ranked by the sum over partners of s * (1 - exp(-cost / s)) with s this value
-    (the cost over a sample's horizon): the plain sum while both partners track (below 1 then), but
-    once one partner has fallen (high_five's actor: 15 after 0.5 s, hundreds later) its cost
-    saturates and the other's decides; ranked by the plain sum, the other's offsets drift at random (high_five, 128 samples:
-    the reactor stays up to the end, 4.5 s, against 2.4 s; ranking by the product of the costs
-    did as well there, but lost the end of wave_and_wave_back)"""
+    """samples are ranked by the sum over partners of s * (1 - exp(-cost / s)), s this value and
+    cost a partner's over the sample's horizon: nearly the plain sum while both partners track (costs
+    below 1), but a fallen partner's cost (high_five's actor: 15 after 0.5 s, hundreds later)
+    saturates and the other's decides. Ranked by the plain sum, the other partner's offsets drift
+    at random (high_five, 128 samples: its reactor stays up to the end, 4.5 s, against 2.4 s);
+    ranked by the product of the costs, wave_and_wave_back lost its end."""
 
     def validate(self) -> None:
         if min(self.samples, self.elites, self.window_steps, self.horizon_windows) < 1:
