@@ -156,7 +156,7 @@ def test_the_batched_simulation_engine_follows_mujoco_and_its_search_replays_exa
 def test_a_seed_reproduces_the_search(tracker):
     from tasks.tracking.sampling import SamplingTracker
 
-    clip = _first_frames(builtin_clips(["high_five"])[0], 10)
+    clip = _first_frames(builtin_clips(["high_five"])[0], 20)
     first = tracker.track(clip)
     again = tracker.track(clip)
     assert np.array_equal(first.pd_targets, again.pd_targets)

@@ -41,6 +41,9 @@ from reaction.sim.batched_rollout import SimulationRollout
 from reaction.sim.mujoco_rollout import ContactForces, MujocoRollout, WorldState
 from reaction.sim.paired import HUMANOIDS_PER_WORLD, SimConfig
 
+# Bodies whose hinges (3 each, into the body from its parent) carry the balance.
+LEG_AND_TRUNK_BODIES = ("L_Hip", "L_Knee", "L_Ankle", "L_Toe", "R_Hip", "R_Knee", "R_Ankle", "R_Toe", "Torso", "Spine", "Chest")
+
 
 @dataclass(frozen=True)
 class SamplingTrackerConfig:
@@ -50,12 +53,18 @@ class SamplingTrackerConfig:
     """end states kept per window"""
     window_steps: int = 3
     """control steps per window (0.1 s at 30 Hz): what a search commits at a time"""
-    horizon_windows: int = 3
-    """windows each sample looks ahead (its cost covers all of them; only the first is committed)"""
+    horizon_windows: int = 6
+    """windows each sample looks ahead (its cost covers all of them; only the first is committed).
+    0.6 s: a step that catches a fall shows its worth later than 0.3 s (salsa 60_01/02/05/10, first
+    4 s, 128 samples, leg noise 0.1: mean time tracked per partner 2.07 s at 0.3 s, 2.70 s at 0.6 s)"""
     noise_rad: float = 0.03
-    """std of the random offsets at the plan's knots (rad, every hinge). Small on purpose: in 138
-    dimensions a 0.1 rad draw seldom beats the unperturbed plan (1 s of a wave, 48 samples: at 0.1
-    none beat plain PD's cost of 1.53; at 0.03 the search reached 0.98)"""
+    """std of the random offsets at the plan's knots (rad) on the arms, neck and head. Small on
+    purpose: in 138 dimensions a 0.1 rad draw on every hinge seldom beats the unperturbed plan (1 s
+    of a wave, 48 samples: at 0.1 none beat plain PD's cost of 1.53; at 0.03 the search reached 0.98)"""
+    leg_and_trunk_noise_rad: float = 0.1
+    """the same on the hips, knees, ankles, toes and spine, which keep the balance: braking or
+    leaning takes offsets there of a tenth of a radian that 0.03 rad seldom finds (salsa 60_01's
+    follower runs on at 0.4 m/s where the reference stops, and falls after 1.1 s)"""
     carry: float = 0.7
     """share of the last knot of the parent's plan that its shifted plan ends with"""
     seed: Annotated[int, tyro.conf.Suppress] = 0
@@ -88,8 +97,8 @@ class SamplingTrackerConfig:
             )
         if self.elites > self.samples:
             raise ValueError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
-        if self.noise_rad < 0 or not 0.0 <= self.carry <= 1.0:
-            raise ValueError(f"noise must be >= 0 and carry within [0, 1], got {self.noise_rad}, {self.carry}")
+        if min(self.noise_rad, self.leg_and_trunk_noise_rad) < 0 or not 0.0 <= self.carry <= 1.0:
+            raise ValueError(f"noise must be >= 0 and carry within [0, 1], got {self.noise_rad}, {self.leg_and_trunk_noise_rad}, {self.carry}")
         if self.partner_cost_saturation <= 0:
             raise ValueError(f"partner cost saturation must be positive, got {self.partner_cost_saturation}")
 
@@ -138,6 +147,10 @@ class SamplingTracker:
         self.kinematics = [HumanoidKinematics(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         geometry = [collision_points_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         self._points_b = torch.stack([p for p, _ in geometry])
+        self._noise_std_rad = np.full(sk.NUM_DOFS, config.noise_rad)
+        for body in LEG_AND_TRUNK_BODIES:
+            index = sk.body_index(body)
+            self._noise_std_rad[3 * (index - 1) : 3 * index] = config.leg_and_trunk_noise_rad
         self._radius_b = torch.stack([r for _, r in geometry])
 
     def close(self) -> None:
@@ -274,7 +287,7 @@ class SamplingTracker:
         noise on every knot after the first; rows where ``unperturbed`` keep the shifted plan."""
         cfg = self.config
         shifted = np.concatenate([parent_plans[:, 1:], cfg.carry * parent_plans[:, -1:]], axis=1)
-        noise = rng.normal(0.0, cfg.noise_rad, size=shifted.shape)
+        noise = rng.normal(0.0, 1.0, size=shifted.shape) * self._noise_std_rad  # (B, K, H, D) * (D,)
         noise[:, 0] = 0.0  # the first knot is where the parent's committed window ended
         noise[unperturbed] = 0.0
         return shifted + noise
