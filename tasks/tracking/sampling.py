@@ -98,7 +98,9 @@ class SamplingTrackerConfig:
         if self.elites > self.samples:
             raise ValueError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
         if min(self.noise_rad, self.leg_and_trunk_noise_rad) < 0 or not 0.0 <= self.carry <= 1.0:
-            raise ValueError(f"noise must be >= 0 and carry within [0, 1], got {self.noise_rad}, {self.leg_and_trunk_noise_rad}, {self.carry}")
+            raise ValueError(
+                f"noise must be >= 0 and carry within [0, 1], got {self.noise_rad}, {self.leg_and_trunk_noise_rad}, {self.carry}"
+            )
         if self.partner_cost_saturation <= 0:
             raise ValueError(f"partner cost saturation must be positive, got {self.partner_cost_saturation}")
 
@@ -147,11 +149,11 @@ class SamplingTracker:
         self.kinematics = [HumanoidKinematics(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         geometry = [collision_points_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         self._points_b = torch.stack([p for p, _ in geometry])
-        self._noise_std_rad = np.full(sk.NUM_DOFS, config.noise_rad)
+        self._radius_b = torch.stack([r for _, r in geometry])
+        self._noise_std_rad = np.full(sk.NUM_DOFS, config.noise_rad)  # (D,)
         for body in LEG_AND_TRUNK_BODIES:
             index = sk.body_index(body)
             self._noise_std_rad[3 * (index - 1) : 3 * index] = config.leg_and_trunk_noise_rad
-        self._radius_b = torch.stack([r for _, r in geometry])
 
     def close(self) -> None:
         self.engine.close()
