@@ -89,7 +89,7 @@ def test_window_search_tracks_better_than_plain_reference_pd_and_replays_exactly
 
 
 def test_plans_perturb_the_legs_and_trunk_more_than_the_arms(tracker):
-    from reaction.humanoid.skeleton import body_index
+    from reaction.humanoid.skeleton import dof_slice
 
     cfg = tracker.config
     plans = tracker._sample_plans(np.random.default_rng(0), np.zeros((2000, 7, 2, NUM_DOFS)), unperturbed=np.arange(2000) < 10)
@@ -98,8 +98,7 @@ def test_plans_perturb_the_legs_and_trunk_more_than_the_arms(tracker):
     legs_and_trunk, rest = cfg.leg_and_trunk_noise_rad, cfg.noise_rad
     expected_std = {"L_Knee": legs_and_trunk, "Spine": legs_and_trunk, "L_Elbow": rest, "Head": rest}
     for body, expected in expected_std.items():
-        hinges = slice(3 * (body_index(body) - 1), 3 * body_index(body))
-        assert np.allclose(std[hinges], expected, rtol=0.05), body
+        assert np.allclose(std[dof_slice(body)], expected, rtol=0.05), body
 
 
 def test_a_fallen_partner_does_not_decide_which_samples_are_kept(tracker):

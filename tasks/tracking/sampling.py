@@ -152,8 +152,7 @@ class SamplingTracker:
         self._radius_b = torch.stack([r for _, r in geometry])
         self._noise_std_rad = np.full(sk.NUM_DOFS, config.noise_rad)  # (D,)
         for body in LEG_AND_TRUNK_BODIES:
-            index = sk.body_index(body)
-            self._noise_std_rad[3 * (index - 1) : 3 * index] = config.leg_and_trunk_noise_rad
+            self._noise_std_rad[sk.dof_slice(body)] = config.leg_and_trunk_noise_rad
 
     def close(self) -> None:
         self.engine.close()
