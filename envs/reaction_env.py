@@ -15,9 +15,8 @@ from __future__ import annotations
 import torch
 
 from reaction.humanoid import skeleton as sk
-from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.learning.models import ReactorPolicy
-from reaction.learning.states import body_states, policy_input
+from reaction.learning.states import policy_input
 from reaction.sim.paired import PairedSimulation
 
 STATE_KEYS = ("root_pos_w", "root_quat_w", "joint_angles", "root_lin_vel_w", "root_ang_vel_w", "joint_velocities")
@@ -32,9 +31,6 @@ class ReactionEnv:
         self.sim = sim
         self.policy = policy.to(sim.torch_device).eval()
         self.actor, self.reactor = actor_index, 1 - actor_index
-        self.kinematics = HumanoidKinematics(
-            sim.config.actor if actor_index == 0 else sim.config.reactor, device=sim.torch_device
-        )
         W = sim.num_worlds
         self._start = {key: torch.zeros(W, 2, 4 if key == "root_quat_w" else sk.NUM_DOFS if key in ("joint_angles", "joint_velocities") else 3,
                                         device=sim.torch_device) for key in STATE_KEYS}  # fmt: skip
@@ -59,8 +55,9 @@ class ReactionEnv:
         """s_sim (W, 432) for the actor's next states (W, ...)."""
         sim, a, r = self.sim, self.actor, self.reactor
         body_pos, body_vel = sim.body_pos_w, sim.body_lin_vel_w  # (W, 2, 24, 3)
-        next_pos, next_vel = body_states(self.kinematics, actor_next["root_pos_w"], actor_next["root_quat_w"], actor_next["root_lin_vel_w"],
-                                         actor_next["root_ang_vel_w"], actor_next["joint_angles"], actor_next["joint_velocities"])  # fmt: skip
+        # The simulation's own kinematics (a few kernels); the features equal body_states' (tested).
+        next_pos, next_vel = sim.kinematic_body_states(a, actor_next["root_pos_w"], actor_next["root_quat_w"], actor_next["joint_angles"],
+                                                       actor_next["root_lin_vel_w"], actor_next["root_ang_vel_w"], actor_next["joint_velocities"])  # fmt: skip
         return policy_input(body_pos[:, a], body_vel[:, a], body_pos[:, r], body_vel[:, r], next_pos, next_vel,
                             sim.root_pos_w[:, r], sim.root_quat_w[:, r])  # fmt: skip
 

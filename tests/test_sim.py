@@ -237,3 +237,25 @@ def test_reset_of_some_worlds_sets_exactly_the_given_rotations():
     sim.reset_worlds(torch.tensor([1]), **state)
     assert torch.allclose(sim.root_quat_w[1, 1], turned) and torch.allclose(sim.root_quat_w[1, 0], torch.tensor([0.0, 0.0, 0.0, 1.0]))
     assert torch.allclose(sim.root_quat_w[0], torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(2, 4))  # not reset: unchanged
+
+
+def test_kinematics_of_given_coordinates_match_torch_kinematics_and_leave_the_simulation_alone():
+    from reaction.humanoid import HumanoidConfig
+    from reaction.humanoid.kinematics import HumanoidKinematics
+    from reaction.learning.states import body_states
+
+    reactor = HumanoidConfig(body_scale=1.15)  # each humanoid's own size is used
+    sim = PairedSimulation(SimConfig(num_worlds=2, reactor=reactor))
+    simulated_pose = sim.body_pose_w.clone()
+    generator = torch.Generator().manual_seed(0)
+    draw = lambda *shape: torch.randn(*shape, generator=generator)  # noqa: E731
+    for humanoid, config in enumerate((HumanoidConfig(), reactor)):
+        pos, quat, angles = draw(2, 3), torch.nn.functional.normalize(draw(2, 4), dim=-1), 0.3 * draw(2, NUM_DOFS)
+        lin_vel, ang_vel, rates = draw(2, 3), draw(2, 3), draw(2, NUM_DOFS)
+        body_pos, body_vel = sim.kinematic_body_states(humanoid, pos, quat, angles, lin_vel, ang_vel, rates)
+        expected_pos, expected_vel = body_states(HumanoidKinematics(config), pos, quat, lin_vel, ang_vel, angles, rates)
+        assert torch.allclose(body_pos, expected_pos, atol=1e-5)
+        assert torch.allclose(body_vel, expected_vel, atol=1e-4)
+    assert torch.equal(sim.body_pose_w, simulated_pose)
+    with pytest.raises(SimulationInputError, match="humanoid must be 0"):
+        sim.kinematic_body_states(2, pos, quat, angles, lin_vel, ang_vel, rates)

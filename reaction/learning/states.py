@@ -21,8 +21,8 @@ import torch
 
 from reaction.humanoid import skeleton as sk
 from reaction.humanoid.kinematics import HumanoidKinematics
-from reaction.math import quat_apply_inverse, quat_mul
-from reaction.math.rotations import heading_quat
+from reaction.math import quat_mul
+from reaction.math.rotations import heading_angle
 
 FEATURES_VERSION = "body-pos-vel-1"
 """what a reactor checkpoint records of the features it was trained on"""
@@ -63,12 +63,25 @@ def human_state(
 ) -> torch.Tensor:
     """A human's state (..., 144) in a ground frame: body_pos_w, body_vel_w (..., 24, 3); the frame
     is at frame_pos_w (..., 3) (its height ignored) with the heading of frame_quat_w (..., 4)."""
-    heading = heading_quat(frame_quat_w)[..., None, :].expand(*body_pos_w.shape[:-1], 4)
-    offset = body_pos_w.clone()
-    offset[..., :2] -= frame_pos_w[..., None, :2]
-    positions = quat_apply_inverse(heading, offset)
-    velocities = quat_apply_inverse(heading, body_vel_w)
-    return torch.cat([positions.flatten(-2), velocities.flatten(-2)], dim=-1)
+    return _in_heading_frame(body_pos_w[..., None, :, :], body_vel_w[..., None, :, :], frame_pos_w, frame_quat_w)[..., 0, :]
+
+
+def _in_heading_frame(
+    body_pos_w: torch.Tensor, body_vel_w: torch.Tensor, frame_pos_w: torch.Tensor, frame_quat_w: torch.Tensor
+) -> torch.Tensor:
+    """The states (..., K, 144) of K humans (..., K, 24, 3) in one ground frame per leading index
+    (frame_pos_w (..., 3), frame_quat_w (..., 4)). The heading frame differs from the world by a
+    rotation about z, applied as a 2-D rotation of x and y: a few operations on the whole batch,
+    which matters in the synthesis loop, where every small operation is a kernel launch."""
+    heading = heading_angle(frame_quat_w)[..., None, None]  # (..., 1, 1)
+    cos, sin = torch.cos(heading), torch.sin(heading)
+    offset = body_pos_w - torch.nn.functional.pad(frame_pos_w[..., None, None, :2], (0, 1))  # the height is kept
+
+    def to_frame(vectors: torch.Tensor) -> torch.Tensor:
+        x, y, z = vectors.unbind(-1)
+        return torch.stack([cos * x + sin * y, cos * y - sin * x, z], dim=-1).flatten(-2)
+
+    return torch.cat([to_frame(offset), to_frame(body_vel_w)], dim=-1)
 
 
 def state_positions(state: torch.Tensor) -> torch.Tensor:
@@ -120,11 +133,6 @@ def policy_input(
     frame now. Body positions and velocities (..., 24, 3) in the world; the reactor's root
     (..., 3), (..., 4) xyzw. Training (from demos) and synthesis (from the simulation) both call
     this, so the policy sees the same features in both."""
-    return torch.cat(
-        [
-            human_state(actor_pos_w, actor_vel_w, reactor_root_pos_w, reactor_root_quat_w),
-            human_state(reactor_pos_w, reactor_vel_w, reactor_root_pos_w, reactor_root_quat_w),
-            human_state(actor_next_pos_w, actor_next_vel_w, reactor_root_pos_w, reactor_root_quat_w),
-        ],
-        dim=-1,
-    )
+    humans_pos_w = torch.stack([actor_pos_w, reactor_pos_w, actor_next_pos_w], dim=-3)  # (..., 3, 24, 3)
+    humans_vel_w = torch.stack([actor_vel_w, reactor_vel_w, actor_next_vel_w], dim=-3)
+    return _in_heading_frame(humans_pos_w, humans_vel_w, reactor_root_pos_w, reactor_root_quat_w).flatten(-2)

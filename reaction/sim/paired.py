@@ -207,6 +207,12 @@ class PairedSimulation:
             self._cross_world_contacts = wp.zeros(1, dtype=wp.int32)
             self._world_mask = wp.zeros(self.num_worlds + 1, dtype=wp.bool)
             self._humanoid_mask = wp.zeros(self.num_worlds * HUMANOIDS_PER_WORLD, dtype=wp.bool)
+            # For kinematic_body_states: a scratch state and, per humanoid, a mask of its articulations.
+            self._kinematic_state = self.model.state()
+            self._kinematic_masks = [
+                wp.array([h == humanoid for _ in range(self.num_worlds) for h in range(HUMANOIDS_PER_WORLD)], dtype=wp.bool)
+                for humanoid in range(HUMANOIDS_PER_WORLD)
+            ]
 
         self._bind_views()
         self._default_joint_q = self.joint_q.clone()
@@ -500,6 +506,44 @@ class PairedSimulation:
     def copy_worlds(self, source_ids: torch.Tensor, target_ids: torch.Tensor) -> None:
         """World target_ids[i] := world source_ids[i] (a source may be copied into several targets)."""
         self.restore_state(self.save_state(source_ids), target_ids)
+
+    # ----------------------------------------------------------------------------------------
+    # Kinematics of given coordinates (a reference, a partner's next state), not of the simulation
+    def kinematic_body_states(
+        self,
+        humanoid: int,
+        root_pos_w: torch.Tensor,
+        root_quat_w: torch.Tensor,
+        joint_angles: torch.Tensor,
+        root_lin_vel_w: torch.Tensor,
+        root_ang_vel_w: torch.Tensor,
+        joint_velocities: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Body origins (W, 24, 3) m and their linear velocities (W, 24, 3) m/s of humanoid
+        ``humanoid`` (0 actor, 1 reactor) of every world if it were at the given coordinates
+        (W, ...): root pose (3), (4) xyzw, world-frame root velocities (3), (3), 69 hinge angles and
+        rates. Newton's forward kinematics on a scratch state, so the bodies, their frames and the
+        velocity convention are the simulation's (``body_pos_w``, ``body_lin_vel_w``); the simulated
+        state is untouched. A few kernel launches on the device, where the same quantity through
+        Torch's forward kinematics and its derivative (``reaction.learning.states.body_states``)
+        takes about a thousand small operations."""
+        if humanoid not in range(HUMANOIDS_PER_WORLD):
+            raise SimulationInputError(f"humanoid must be 0 (actor) or 1 (reactor), got {humanoid}")
+        W, H, B = self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_BODIES
+        state = self._kinematic_state
+        joint_q = wp.to_torch(state.joint_q).view(W, H, COORDS_PER_HUMANOID)[:, humanoid]
+        joint_qd = wp.to_torch(state.joint_qd).view(W, H, DOFS_PER_HUMANOID)[:, humanoid]
+        root_quat_w = root_quat_w / root_quat_w.norm(dim=-1, keepdim=True)
+        joint_q.copy_(torch.cat([root_pos_w, root_quat_w, joint_angles], dim=-1))
+        # Newton's free joint moves with the root body's centre of mass, as in reset_masked.
+        root_com_vel_w = root_lin_vel_w + com_minus_origin_velocity(root_quat_w, root_ang_vel_w, self.body_com_b[:, humanoid, 0])
+        joint_qd.copy_(torch.cat([root_com_vel_w, root_ang_vel_w, joint_velocities], dim=-1))
+        with self._warp_scope(), wp.ScopedDevice(self.device):
+            self._newton.eval_fk(self.model, state.joint_q, state.joint_qd, state, mask=self._kinematic_masks[humanoid])
+        body_pose = wp.to_torch(state.body_q).view(W, H, B, 7)[:, humanoid]
+        body_twist = wp.to_torch(state.body_qd).view(W, H, B, 6)[:, humanoid]
+        body_lin_vel_w = body_twist[..., :3] - com_minus_origin_velocity(body_pose[..., 3:7], body_twist[..., 3:6], self.body_com_b[:, humanoid])
+        return body_pose[..., :3].clone(), body_lin_vel_w
 
     # ----------------------------------------------------------------------------------------
     # Input checks: shapes are free; NaN checks sync with the host, so they can be switched off.
