@@ -9,7 +9,8 @@ built-in interactions replayed over a duration drawn uniformly from 3-10 s (slow
 that the bytes written are those of a tracker that never fails, the most the job can write. The
 JSON holds the job's time, its rate in pair control steps per second beside the bare paired
 simulation stepping the same worlds with the tracking task's settings on the same card, the GB
-written and the peak GPU memory; it is rewritten after every chunk, so a killed run leaves its
+written, the peak GPU memory and where the time went (setup, simulation, copies to the host,
+waiting for the writer); it is rewritten after every chunk, so a killed run leaves its
 rate so far.
 """
 
@@ -137,6 +138,7 @@ def run(args: DemoScaleArgs) -> dict:
               "synthetic_clip_build_s": clip_s, "target_s": 600, "finished": False}  # fmt: skip
     attempts_total = args.clips * args.attempts
     done = {"attempts": 0, "steps": 0}
+    timings: dict[str, float] = {}  # where the job's time went (generate_demos_rl)
     frames = {c.name: c.num_frames for c in clips}
     job_start = time.perf_counter()
 
@@ -144,7 +146,7 @@ def run(args: DemoScaleArgs) -> dict:
         elapsed = time.perf_counter() - job_start
         result.update({"job_s": elapsed, "attempts_done": done["attempts"], "pair_steps_done": done["steps"],
                        "job_pair_steps_per_s": done["steps"] / max(elapsed, 1e-9), "gb_written": _folder_gb(args.out) if args.out.exists() else 0.0,
-                       "gpu_memory": _gpu_memory(device), "finished": final})  # fmt: skip
+                       "gpu_memory": _gpu_memory(device), "time_split_s": dict(timings), "finished": final})  # fmt: skip
         if args.json is not None:
             atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
 
@@ -155,7 +157,8 @@ def run(args: DemoScaleArgs) -> dict:
             report()
             print(f"{done['attempts']}/{attempts_total} attempts, {result['job_s']:.0f} s, {result['job_pair_steps_per_s']:.0f} pair steps/s", flush=True)
 
-    generate_demos_rl(clips, args.out, config, args.tracker, device=args.device, num_worlds=args.num_worlds, action_noise=1.0, progress=progress)
+    generate_demos_rl(clips, args.out, config, args.tracker, device=args.device, num_worlds=args.num_worlds, action_noise=1.0, progress=progress,
+                      timings=timings)
     report(final=True)
     gc.collect()
     bare = _bare_rate(args, clips)

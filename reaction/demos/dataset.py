@@ -184,11 +184,12 @@ class DemoWriter:
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=self.out))
         try:
             for array in (*STEP_ARRAYS, REFERENCE_FRAME):
-                values = np.concatenate([i.arrays[array] for i in self._buffer])
-                if array in CONTACT_ARRAYS:
-                    values = np.clip(values, -FORCE_LIMIT_N, FORCE_LIMIT_N)
                 dtype = "int32" if array == REFERENCE_FRAME else STEP_ARRAYS[array][1]
-                np.save(tmp / f"{array}.npy", values.astype(dtype), allow_pickle=False)
+                # One copy of the data (the concatenation), clipped in place: the writer moves GBs.
+                values = np.concatenate([i.arrays[array] for i in self._buffer]).astype(dtype, copy=False)
+                if array in CONTACT_ARRAYS:
+                    np.clip(values, -FORCE_LIMIT_N, FORCE_LIMIT_N, out=values)
+                np.save(tmp / f"{array}.npy", values, allow_pickle=False)
             checksum = _folder_checksum(tmp)
             os.replace(tmp, self.out / name)
         finally:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -52,9 +53,13 @@ def generate_demos_rl(
     rank: int = 0,
     world_size: int = 1,
     staggered_starts: bool = False,
+    timings: dict[str, float] | None = None,
 ) -> DemoWriter:
     """Track every (clip, attempt) not yet in ``out`` with the RL tracker and write what it keeps
-    (arguments as ``generate_demos``; ``stop_after_chunks`` ends early as a kill would)."""
+    (arguments as ``generate_demos``; ``stop_after_chunks`` ends early as a kill would). ``timings``,
+    if given, accumulates where the wall time went (seconds): setup_s (tracker, environment),
+    simulate_s (the chunks' steps on the device), to_host_s (their arrays copied to the host) and
+    writer_wait_s (waiting for the writer thread to finish the previous chunk)."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
         raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
@@ -76,12 +81,17 @@ def generate_demos_rl(
     if not todo:
         writer.close()
         return writer
+    timings = {} if timings is None else timings
+    for key in ("setup_s", "simulate_s", "to_host_s", "writer_wait_s"):
+        timings.setdefault(key, 0.0)
+    setup_start = time.perf_counter()
     worlds = min(num_worlds, len(attempts))
     loaded = load_tracker(checkpoint, clips, worlds, device, random_start=False, hard_motion_sampling=False)
     env, vec_env, actor = loaded.env, loaded.vec_env, loaded.actor
     std_key = next(k for k in saved["actor_state_dict"] if k.startswith("distribution.") and "std" in k)
     std = saved["actor_state_dict"][std_key].float().to(env.device)
     std = std.exp() if "log_std" in std_key else std
+    timings["setup_s"] += time.perf_counter() - setup_start
 
     def keep(chunk, recorded) -> None:
         for world, (c, a) in enumerate(chunk):  # in the job's order
@@ -103,9 +113,11 @@ def generate_demos_rl(
                 break
             chunk_starts = [starts[c][a] for c, a in chunk]
             recorded = _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, config.threshold_m,
-                                  config.seed * 1_000_003 + chunk_index)  # fmt: skip
+                                  config.seed * 1_000_003 + chunk_index, timings)  # fmt: skip
+            wait_start = time.perf_counter()
             if pending is not None:
                 pending.result()  # raises what the writer raised
+            timings["writer_wait_s"] += time.perf_counter() - wait_start
             pending = background.submit(keep, chunk, recorded)
         if pending is not None:
             pending.result()
@@ -128,12 +140,13 @@ STOP_CHECK_STEPS = 15
 
 
 @torch.inference_mode()
-def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, threshold_m, seed) -> dict[str, np.ndarray]:
+def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, threshold_m, seed, timings) -> dict[str, np.ndarray]:
     """Arrays (T, W, ...) of one chunk's batched rollout; states before each step, the PD targets
     applied at it, the contact forces during it, and the per-frame distance to the reference
     (T + 1, W, 2). T is the longest attempt's steps, or fewer once every world has left the
     reference or ended its clip."""
     device = env.device
+    simulate_start = time.perf_counter()
     clip_ids = [c for c, _ in chunk] + [chunk[-1][0]] * (worlds - len(chunk))
     first = list(chunk_starts) + [chunk_starts[-1]] * (worlds - len(chunk))
     frames_left = torch.as_tensor([clips[c].num_frames - f for c, f in zip(clip_ids, first)], device=device)
@@ -162,8 +175,13 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, act
         left_reference |= (error >= threshold_m).any(-1)
         if (step + 1) % STOP_CHECK_STEPS == 0 and bool((left_reference | (step + 2 >= frames_left)).all()):
             break
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)  # once per chunk: the device's share of the time ends here
+    copy_start = time.perf_counter()
+    timings["simulate_s"] += copy_start - simulate_start
     arrays = {name: torch.stack(values).cpu().numpy() for name, values in buffers.items()}
     arrays["distance"] = torch.stack(distance).cpu().numpy()
+    timings["to_host_s"] += time.perf_counter() - copy_start
     return arrays
 
 
