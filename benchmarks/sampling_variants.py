@@ -1,0 +1,130 @@
+"""Sampling-tracker settings side by side on the first seconds of a few clips (the README's "4-s test").
+
+    python -m benchmarks.sampling_variants --motions outputs/salsa --clips 60_01 60_02 60_05 60_10 \\
+        --seconds 4 --variant default= rollouts_256="samples=256" hz_240="physics_hz=240" --json OUT.json
+
+Every variant tracks the first ``--seconds`` of every clip with the sampling tracker on MuJoCo's C
+library and reports the seconds each partner stays within 0.5 m of its reference (the success
+criterion of ``eval tracker``, ``reaction.metrics.tracking``), their mean, and the wall time. A
+variant is NAME=OVERRIDES, the overrides space-separated KEY=VALUE pairs of
+``SamplingTrackerConfig`` fields, or ``physics_hz`` of the simulation; ``default=`` runs the defaults.
+The short window is what makes a comparison affordable on a 2-core CPU: most salsa clips lose a
+partner within their first 2-3 s, so the first 4 s already tell settings apart. The JSON is
+rewritten after every clip.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+from reaction.io.files import atomic_write_text
+
+SIM_KEYS = ("physics_hz",)
+
+
+@dataclass
+class SamplingVariantsArgs:
+    motions: Path = Path("outputs/salsa")
+    """folder of canonical clips (``physreaction data convert``)"""
+    clips: tuple[str, ...] = ("60_01", "60_02", "60_05", "60_10")
+    seconds: float = 4.0
+    """the length of each clip that is tracked, from its first frame"""
+    variant: tuple[str, ...] = field(default_factory=lambda: ("default=",))
+    """NAME=KEY=VALUE KEY=VALUE ...: overrides of SamplingTrackerConfig fields (or physics_hz)"""
+    samples: int = 128
+    """rollouts per window where a variant does not set ``samples`` (the README's sampling numbers use 128)"""
+    threads: int = 1
+    """MuJoCo rollout threads (1 leaves the other core to a second run beside this one)"""
+    json: Path | None = None
+
+
+def parse_variant(text: str) -> tuple[str, dict, dict]:
+    """(name, tracker overrides, simulation overrides) of ``NAME=KEY=VALUE KEY=VALUE``."""
+    from reaction.sim.paired import SimConfig
+    from tasks.tracking.sampling import SamplingTrackerConfig
+
+    name, sep, overrides = text.partition("=")
+    if not sep or not name:
+        raise ValueError(f"a variant is NAME=OVERRIDES (OVERRIDES may be empty), got {text!r}")
+    tracker_defaults = {f.name: f.default for f in dataclasses.fields(SamplingTrackerConfig)}
+    sim_defaults = {f.name: f.default for f in dataclasses.fields(SimConfig) if f.name in SIM_KEYS}
+    tracker, sim = {}, {}
+    for pair in overrides.split():
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise ValueError(f"variant {name!r}: {pair!r} is not KEY=VALUE")
+        defaults, target = (tracker_defaults, tracker) if key in tracker_defaults else (sim_defaults, sim)
+        if key not in defaults:
+            raise ValueError(f"variant {name!r}: {key!r} is neither a SamplingTrackerConfig field nor one of {SIM_KEYS}")
+        target[key] = type(defaults[key])(value)
+    return name, tracker, sim
+
+
+def run(args: SamplingVariantsArgs) -> dict:
+    from reaction.motion.clip import InteractionClip
+    from reaction.sim.paired import SimConfig
+    from tasks.tracking.evaluation import score_rollouts, trim_clip
+    from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
+
+    variants = [parse_variant(text) for text in args.variant]  # all parsed before anything runs
+    paths = [args.motions / f"{name}.npz" for name in args.clips]
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(f"clips not found: {', '.join(missing)} (convert them with `physreaction data convert`)")
+    references = [InteractionClip.load(p) for p in paths]
+    references = [trim_clip(c, min(c.num_frames, int(round(args.seconds * c.fps)) + 1)) for c in references]
+    report = {
+        "date": date.today().isoformat(),
+        "cpu": platform.processor() or platform.machine(),
+        "threads": args.threads,
+        "samples_unless_overridden": args.samples,
+        "seconds": args.seconds,
+        "clips": list(args.clips),
+        "variants": {},
+    }
+    for name, tracker_overrides, sim_overrides in variants:
+        config = SamplingTrackerConfig(**{"samples": args.samples, **tracker_overrides})
+        sim = SimConfig(num_worlds=1, cpu_solver="mujoco", **sim_overrides)
+        tracker = SamplingTracker(config, sim=sim, threads=args.threads)
+        rows = []
+        try:
+            for reference in references:
+                start = time.perf_counter()
+                result = tracker.track(reference)
+                metrics = score_rollouts([reference], [result.rollout_clip]).metrics
+                rows.append({
+                    "clip": reference.name,
+                    "tracked_s_per_partner": [round(float(v), 3) for v in metrics["tracked_s"]],
+                    "wall_s": round(time.perf_counter() - start, 1),
+                })  # fmt: skip
+                tracked = [v for row in rows for v in row["tracked_s_per_partner"]]
+                report["variants"][name] = {
+                    "overrides": {**tracker_overrides, **sim_overrides},
+                    "mean_tracked_s_per_partner": float(np.mean(tracked)),
+                    "per_clip": rows,
+                }
+                print(f"{name} {reference.name}: {rows[-1]['tracked_s_per_partner']} s tracked, {rows[-1]['wall_s']} s", flush=True)
+                if args.json is not None:
+                    atomic_write_text(args.json, json.dumps(report, indent=1))
+        finally:
+            tracker.close()
+        print(f"{name}: mean {report['variants'][name]['mean_tracked_s_per_partner']:.2f} s tracked per partner", flush=True)
+    return report
+
+
+def main() -> None:
+    import tyro
+
+    run(tyro.cli(SamplingVariantsArgs))
+
+
+if __name__ == "__main__":
+    main()
