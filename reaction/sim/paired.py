@@ -56,6 +56,23 @@ def com_minus_origin_velocity(body_quat_w: torch.Tensor, ang_vel_w: torch.Tensor
     return torch.cross(ang_vel_w, quat_apply(body_quat_w, com_b), dim=-1)
 
 
+def joint_coordinates(
+    root_pos_w: torch.Tensor,
+    root_quat_w: torch.Tensor,
+    joint_angles: torch.Tensor,
+    root_lin_vel_w: torch.Tensor,
+    root_ang_vel_w: torch.Tensor,
+    joint_velocities: torch.Tensor,
+    root_com_b: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Newton's joint coordinates (..., 76) and rates (..., 75) of a humanoid from the project's
+    (shapes as ``PairedSimulation.reset_worlds``; ``root_com_b`` (..., 3) the pelvis COM in its
+    frame). The quaternion is normalised, and the free joint's linear rate is the pelvis COM's."""
+    root_quat_w = root_quat_w / root_quat_w.norm(dim=-1, keepdim=True)
+    root_com_vel_w = root_lin_vel_w + com_minus_origin_velocity(root_quat_w, root_ang_vel_w, root_com_b)
+    return torch.cat([root_pos_w, root_quat_w, joint_angles], dim=-1), torch.cat([root_com_vel_w, root_ang_vel_w, joint_velocities], dim=-1)
+
+
 class SimulationInputError(ValueError):
     """A caller handed the simulation a tensor or index it cannot accept."""
 
@@ -440,10 +457,8 @@ class PairedSimulation:
         Entirely on the device (no host sync): the training loop's path. Shapes as reset_worlds.
         """
         mask = world_mask.reshape(self.num_worlds, 1, 1)
-        root_quat_w = root_quat_w / root_quat_w.norm(dim=-1, keepdim=True)
-        root_com_vel_w = root_lin_vel_w + com_minus_origin_velocity(root_quat_w, root_ang_vel_w, self.body_com_b[:, :, 0])
-        new_q = torch.cat([root_pos_w, root_quat_w, joint_angles], dim=-1)
-        new_qd = torch.cat([root_com_vel_w, root_ang_vel_w, joint_velocities], dim=-1)
+        new_q, new_qd = joint_coordinates(root_pos_w, root_quat_w, joint_angles, root_lin_vel_w, root_ang_vel_w, joint_velocities,
+                                          self.body_com_b[:, :, 0])  # fmt: skip
         self.joint_q.copy_(torch.where(mask, new_q, self.joint_q))
         self.joint_qd.copy_(torch.where(mask, new_qd, self.joint_qd))
         self.pd_target.copy_(torch.where(mask, joint_angles, self.pd_target))
@@ -533,11 +548,10 @@ class PairedSimulation:
         state = self._kinematic_state
         joint_q = wp.to_torch(state.joint_q).view(W, H, COORDS_PER_HUMANOID)[:, humanoid]
         joint_qd = wp.to_torch(state.joint_qd).view(W, H, DOFS_PER_HUMANOID)[:, humanoid]
-        root_quat_w = root_quat_w / root_quat_w.norm(dim=-1, keepdim=True)
-        joint_q.copy_(torch.cat([root_pos_w, root_quat_w, joint_angles], dim=-1))
-        # Newton's free joint moves with the root body's centre of mass, as in reset_masked.
-        root_com_vel_w = root_lin_vel_w + com_minus_origin_velocity(root_quat_w, root_ang_vel_w, self.body_com_b[:, humanoid, 0])
-        joint_qd.copy_(torch.cat([root_com_vel_w, root_ang_vel_w, joint_velocities], dim=-1))
+        q, qd = joint_coordinates(root_pos_w, root_quat_w, joint_angles, root_lin_vel_w, root_ang_vel_w, joint_velocities,
+                                  self.body_com_b[:, humanoid, 0])  # fmt: skip
+        joint_q.copy_(q)
+        joint_qd.copy_(qd)
         with self._warp_scope(), wp.ScopedDevice(self.device):
             self._newton.eval_fk(self.model, state.joint_q, state.joint_qd, state, mask=self._kinematic_masks[humanoid])
         body_pose = wp.to_torch(state.body_q).view(W, H, B, 7)[:, humanoid]
