@@ -8,6 +8,7 @@ library and reports the seconds each partner stays within 0.5 m of its reference
 criterion of ``eval tracker``, ``reaction.metrics.tracking``), their mean, and the wall time. A
 variant is NAME=OVERRIDES, the overrides space-separated KEY=VALUE pairs of
 ``SamplingTrackerConfig`` fields, or ``physics_hz`` of the simulation; ``default=`` runs the defaults.
+Every clip is tracked once per ``--seeds`` seed (the search's perturbations).
 The short window is what makes a comparison affordable on a 2-core CPU: most salsa clips lose a
 partner within their first 2-3 s, so the first 4 s already tell settings apart. The JSON is
 rewritten after every clip.
@@ -41,6 +42,9 @@ class SamplingVariantsArgs:
     """NAME=KEY=VALUE KEY=VALUE ...: overrides of SamplingTrackerConfig fields (or physics_hz)"""
     samples: int = 128
     """rollouts per window where a variant does not set ``samples`` (the README's sampling numbers use 128)"""
+    seeds: tuple[int, ...] = (0,)
+    """search seeds per clip: which partner falls first changes from seed to seed, so comparing
+    settings closer than about 0.3 s of the mean takes several"""
     threads: int = 1
     """MuJoCo rollout threads (1 leaves the other core to a second run beside this one)"""
     json: Path | None = None
@@ -87,6 +91,7 @@ def run(args: SamplingVariantsArgs) -> dict:
         "threads": args.threads,
         "samples_unless_overridden": args.samples,
         "seconds": args.seconds,
+        "seeds": list(args.seeds),
         "clips": list(args.clips),
         "variants": {},
     }
@@ -97,23 +102,25 @@ def run(args: SamplingVariantsArgs) -> dict:
         rows = []
         try:
             for reference in references:
-                start = time.perf_counter()
-                result = tracker.track(reference)
-                metrics = score_rollouts([reference], [result.rollout_clip]).metrics
-                rows.append({
-                    "clip": reference.name,
-                    "tracked_s_per_partner": [round(float(v), 3) for v in metrics["tracked_s"]],
-                    "wall_s": round(time.perf_counter() - start, 1),
-                })  # fmt: skip
-                tracked = [v for row in rows for v in row["tracked_s_per_partner"]]
-                report["variants"][name] = {
-                    "overrides": {**tracker_overrides, **sim_overrides},
-                    "mean_tracked_s_per_partner": float(np.mean(tracked)),
-                    "per_clip": rows,
-                }
-                print(f"{name} {reference.name}: {rows[-1]['tracked_s_per_partner']} s tracked, {rows[-1]['wall_s']} s", flush=True)
-                if args.json is not None:
-                    atomic_write_text(args.json, json.dumps(report, indent=1))
+                for seed in args.seeds:
+                    start = time.perf_counter()
+                    result = tracker.track(reference, seed=seed)
+                    metrics = score_rollouts([reference], [result.rollout_clip]).metrics
+                    rows.append({
+                        "clip": reference.name,
+                        "seed": seed,
+                        "tracked_s_per_partner": [round(float(v), 3) for v in metrics["tracked_s"]],
+                        "wall_s": round(time.perf_counter() - start, 1),
+                    })  # fmt: skip
+                    tracked = [v for row in rows for v in row["tracked_s_per_partner"]]
+                    report["variants"][name] = {
+                        "overrides": {**tracker_overrides, **sim_overrides},
+                        "mean_tracked_s_per_partner": float(np.mean(tracked)),
+                        "per_clip": rows,
+                    }
+                    print(f"{name} {reference.name} seed {seed}: {rows[-1]['tracked_s_per_partner']} s tracked, {rows[-1]['wall_s']} s", flush=True)
+                    if args.json is not None:
+                        atomic_write_text(args.json, json.dumps(report, indent=1))
         finally:
             tracker.close()
         print(f"{name}: mean {report['variants'][name]['mean_tracked_s_per_partner']:.2f} s tracked per partner", flush=True)
