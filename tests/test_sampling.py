@@ -180,7 +180,7 @@ def test_a_seed_reproduces_the_search(tracker):
         other.close()
 
 
-def test_track_command_writes_rollouts_that_eval_scores(tmp_path):
+def test_track_command_writes_rollouts_that_eval_scores_and_resumes(tmp_path):
     """`physreaction track` -> rollout files with their PD targets -> `eval tracker --rollouts`."""
     import json
 
@@ -198,6 +198,13 @@ def test_track_command_writes_rollouts_that_eval_scores(tmp_path):
     assert report["clips"]["wave_and_wave_back@seed0"]["success"]
     assert main(["eval", "tracker", "--rollouts", str(out), "--motions", str(tmp_path / "clips"), "--out", str(tmp_path / "eval.json")]) == 0
     assert json.loads((tmp_path / "eval.json").read_text())["success_rate"] == 1.0
+
+    # Rerunning after a kill keeps what was tracked with the same settings and redoes the rest.
+    written = rollout.stat().st_mtime_ns
+    assert main(["track", "--motions", str(tmp_path / "clips"), "--samples", "8", "--sampling.elites", "2", "--threads", "1", "--out", str(out)]) == 0
+    assert rollout.stat().st_mtime_ns == written
+    assert main(["track", "--motions", str(tmp_path / "clips"), "--samples", "8", "--sampling.elites", "1", "--threads", "1", "--out", str(out)]) == 0
+    assert rollout.stat().st_mtime_ns != written and InteractionClip.load(rollout).metadata["sampling"]["elites"] == 1
 
 
 def test_bench_commands_write_their_json(tmp_path):

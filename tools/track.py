@@ -23,7 +23,8 @@ class TrackArgs:
     torques, the contact forces (partner_force_w, ground_force_w, (2, T-1, 24, 3) N) and the
     tracking cost; and OUT/track_report.json with success, G-MPJPE and time per
     clip (merged into an earlier report in OUT). `physreaction eval tracker --rollouts OUT` scores
-    them like the RL tracker's."""
+    them like the RL tracker's. Rerunning the same command after a kill resumes it: a clip whose
+    rollout in OUT was made with the same seed and search settings is not tracked again."""
 
     motions: tuple[Path, ...] = ()
     """canonical two-person clip files or folders"""
@@ -64,8 +65,12 @@ def run_track(args: TrackArgs) -> int:
     tracker = SamplingTracker(config, threads=args.threads, device=args.device)
     report_path = args.out / "track_report.json"
     report = json.loads(report_path.read_text()) if report_path.is_file() else {"clips": {}}
+    settings = json.loads(json.dumps(dataclasses.asdict(config)))  # as the rollout's JSON metadata holds them
     try:
         for clip in clips:
+            if _already_tracked(report.get("clips", {}).get(f"{clip.name}@seed{args.seed}"), args.seed, settings):
+                tqdm.write(f"{clip.name}: already tracked with these settings, kept")
+                continue
             with tqdm(total=clip.num_frames - 1, desc=clip.name, unit="frame") as bar:
                 result = tracker.track(clip, progress=bar.update)
             rollout = result.rollout_clip
@@ -85,3 +90,13 @@ def run_track(args: TrackArgs) -> int:
     finally:
         tracker.close()
     return 0
+
+
+def _already_tracked(entry: dict | None, seed: int, settings: dict) -> bool:
+    """Whether a report entry's rollout exists and was tracked with this seed and these search settings."""
+    from reaction.motion.clip import InteractionClip
+
+    if entry is None or not Path(entry.get("file", "")).is_file():
+        return False
+    metadata = InteractionClip.load(entry["file"]).metadata
+    return metadata.get("seed") == seed and metadata.get("sampling") == settings
