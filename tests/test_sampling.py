@@ -88,6 +88,31 @@ def test_window_search_tracks_better_than_plain_reference_pd_and_replays_exactly
     assert np.abs(sim.root_pos_w[0].numpy() - expected).max() < 1e-4  # float32 state there, float64 here
 
 
+def test_backtracking_searches_again_from_earlier_states_and_still_replays_exactly():
+    """A failure distance no search can hold (1 cm) makes every window a failure: the search goes
+    back at most max_backtracks times, gives the partners up, and its result is still the exact
+    replay of its targets from the first state."""
+    from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
+
+    clip = _first_frames(builtin_clips(["high_five"])[0], 16)
+    config = SamplingTrackerConfig(samples=8, elites=2, horizon_windows=2, backtrack_windows=2, max_backtracks=2, failure_distance_m=0.01)
+    tracker = SamplingTracker(config, threads=1)
+    try:
+        steps = []
+        result = tracker.track(clip, progress=steps.append)
+        assert result.backtracks == 2 and sum(steps) == clip.num_frames - 1  # progress counts each frame once
+        assert result.pd_targets.shape == (clip.num_frames - 1, 2, NUM_DOFS)
+        _, replay, _ = tracker.engine.advance(tracker.first_state(clip), result.pd_targets[None])
+        assert np.array_equal(replay[0], result.physics[1:])
+        plain = SamplingTracker(dataclasses.replace(config, backtrack_windows=0), threads=1)
+        try:
+            assert plain.track(clip).backtracks == 0
+        finally:
+            plain.close()
+    finally:
+        tracker.close()
+
+
 def test_plans_perturb_the_legs_and_trunk_more_than_the_arms(tracker):
     from reaction.humanoid.skeleton import dof_slice
 

@@ -82,6 +82,14 @@ class SamplingTrackerConfig:
     """per (rad/s)^2 of the mean squared hinge velocity error"""
     effort_weight: float = 0.1
     """per rad^2 of the mean squared offset of the PD targets from the reference"""
+    backtrack_windows: int = 0
+    """on a failure (every kept state has a partner farther than ``failure_distance_m`` from its
+    reference), the search goes back this many windows and searches again with new draws, as
+    SAMCON does (Liu et al. 2016); 0: never"""
+    max_backtracks: int = 3
+    """searches again per failure before the partner is given up (then followed without backtracking)"""
+    failure_distance_m: float = 0.3
+    """mean body distance (m) to the reference that counts as a failure for backtracking"""
     partner_cost_saturation: float = 10.0
     """samples are ranked by the sum over partners of s * (1 - exp(-cost / s)), s this value and
     cost a partner's over the sample's horizon: nearly the plain sum while both partners track (costs
@@ -101,6 +109,10 @@ class SamplingTrackerConfig:
             raise ValueError(
                 f"noise must be >= 0 and carry within [0, 1], got {self.noise_rad}, {self.leg_and_trunk_noise_rad}, {self.carry}"
             )
+        if self.backtrack_windows < 0 or self.max_backtracks < 0 or not self.failure_distance_m > 0:
+            raise ValueError(
+                f"backtrack windows and max backtracks must be >= 0 and the failure distance positive, got {self.backtrack_windows}, {self.max_backtracks}, {self.failure_distance_m}"
+            )
         if self.partner_cost_saturation <= 0:
             raise ValueError(f"partner cost saturation must be positive, got {self.partner_cost_saturation}")
 
@@ -117,6 +129,7 @@ class SamplingResult:
     rollout_clip: InteractionClip  # the simulated motion in the canonical format
     rollouts: int  # simulated control steps of the search, all samples
     wall_s: float
+    backtracks: int = 0  # times the search went back (``backtrack_windows``)
 
 
 class SamplingTracker:
@@ -211,6 +224,12 @@ class SamplingTracker:
         )
         return cost.numpy()
 
+    def body_distance(self, physics: np.ndarray, clip: InteractionClip, frame: int) -> np.ndarray:
+        """Mean body distance (..., H) in m of states (..., nstate) to the clip's reference at ``frame``."""
+        body_pos, _, _ = self.body_states(physics)
+        ref_pos = torch.from_numpy(clip.body_pos_w[:, frame]).double()  # (H, 24, 3)
+        return torch.linalg.norm(body_pos - ref_pos, dim=-1).mean(-1).numpy()
+
     def ranking_score(self, partner_cost: np.ndarray) -> np.ndarray:
         """(...,) score to rank samples by (lower is better) from the partners' costs (..., H)."""
         saturation = self.config.partner_cost_saturation
@@ -233,12 +252,17 @@ class SamplingTracker:
         elites = first
         knots_per_plan = cfg.horizon_windows + 1
         elite_plans = np.zeros((1, knots_per_plan, H, D))  # target offsets at window boundaries
-        # Per window: each elite's parent index and its window's targets (for tracing back).
+        # Per window: each elite's parent index and its window's targets (for tracing back), and
+        # the elites and plans the window's search started from (for going back).
         history: list[tuple[np.ndarray, np.ndarray]] = []
-        rollouts = 0
-        frame = 0
+        starts: list[tuple[WorldState, np.ndarray]] = []
+        rollouts = backtracks = retries = 0
+        last_failure_window = -1
+        given_up = np.zeros(H, dtype=bool)  # partners followed without backtracking from now on
+        frame = furthest_frame = 0
         last = clip.num_frames - 1
         while frame < last:
+            starts.append((elites, elite_plans))
             steps = min(cfg.window_steps, last - frame)
             horizon = min(cfg.window_steps * cfg.horizon_windows, last - frame)
             target_frames = np.arange(frame + 1, frame + 1 + horizon)
@@ -257,8 +281,22 @@ class SamplingTracker:
             elite_plans = plan_keep
             history.append((parent_keep, window_targets))
             frame += steps
-            if progress is not None:
-                progress(steps)
+            window = len(history) - 1
+            if cfg.backtrack_windows > 0:
+                if window > last_failure_window + cfg.backtrack_windows:
+                    retries = 0  # past the last trouble spot: a new failure gets its own retries
+                failed = (self.body_distance(elites.physics, clip, frame).min(0) > cfg.failure_distance_m) & ~given_up  # (H,)
+                if failed.any() and retries < cfg.max_backtracks:
+                    retries, backtracks, last_failure_window = retries + 1, backtracks + 1, window
+                    back_to = max(0, window + 1 - cfg.backtrack_windows)
+                    elites, elite_plans = starts[back_to]
+                    del history[back_to:], starts[back_to:]
+                    frame = back_to * cfg.window_steps
+                    continue
+                given_up |= failed
+            if progress is not None and frame > furthest_frame:
+                progress(frame - furthest_frame)
+            furthest_frame = max(furthest_frame, frame)
         # Trace the best final elite back to the first frame.
         chosen = 0  # elites are sorted by their last window's score
         windows = []
@@ -280,6 +318,7 @@ class SamplingTracker:
             rollout_clip=self.rollout_clip(physics, clip),
             rollouts=rollouts,
             wall_s=time.perf_counter() - start_time,
+            backtracks=backtracks,
         )
 
     def _sample_plans(self, rng: np.random.Generator, parent_plans: np.ndarray, unperturbed: np.ndarray) -> np.ndarray:
