@@ -136,6 +136,12 @@ def run(args: DemoScaleArgs) -> dict:
               "clips": args.clips, "attempts": args.attempts, "num_worlds": args.num_worlds, "clip_seconds": [args.min_s, args.max_s],
               "hours_of_clips": sum(c.duration_s for c in clips) / 3600, "pair_steps": pair_steps, "keep_all": args.keep_all,
               "synthetic_clip_build_s": clip_s, "target_s": 600, "finished": False}  # fmt: skip
+    # The bare rate first, so that a run cut off by a time limit still has its reference.
+    result.update({"bare_sim_pair_steps_per_s": _bare_rate(args, clips), "target_share_of_bare": 0.75})
+    gc.collect()
+    if device.type == "cuda":
+        torch.cuda.empty_cache()
+        torch.cuda.reset_peak_memory_stats(device)  # the job's own peak, not the bare measurement's
     attempts_total = args.clips * args.attempts
     done = {"attempts": 0, "steps": 0}
     timings: dict[str, float] = {}  # where the job's time went (generate_demos_rl)
@@ -144,8 +150,9 @@ def run(args: DemoScaleArgs) -> dict:
 
     def report(final: bool = False) -> None:
         elapsed = time.perf_counter() - job_start
-        result.update({"job_s": elapsed, "attempts_done": done["attempts"], "pair_steps_done": done["steps"],
-                       "job_pair_steps_per_s": done["steps"] / max(elapsed, 1e-9), "gb_written": _folder_gb(args.out) if args.out.exists() else 0.0,
+        rate = done["steps"] / max(elapsed, 1e-9)
+        result.update({"job_s": elapsed, "share_of_bare": rate / result["bare_sim_pair_steps_per_s"], "attempts_done": done["attempts"], "pair_steps_done": done["steps"],
+                       "job_pair_steps_per_s": rate, "gb_written": _folder_gb(args.out) if args.out.exists() else 0.0,
                        "gpu_memory": _gpu_memory(device), "time_split_s": dict(timings), "finished": final})  # fmt: skip
         if args.json is not None:
             atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
@@ -160,12 +167,7 @@ def run(args: DemoScaleArgs) -> dict:
     generate_demos_rl(clips, args.out, config, args.tracker, device=args.device, num_worlds=args.num_worlds, action_noise=1.0, progress=progress,
                       timings=timings)
     report(final=True)
-    gc.collect()
-    bare = _bare_rate(args, clips)
-    result.update({"bare_sim_pair_steps_per_s": bare, "share_of_bare": result["job_pair_steps_per_s"] / bare, "target_share_of_bare": 0.75})
     print(json.dumps(result, indent=2))
-    if args.json is not None:
-        atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
     return result
 
 
