@@ -49,8 +49,9 @@ LEG_AND_TRUNK_BODIES = ("L_Hip", "L_Knee", "L_Ankle", "L_Toe", "R_Hip", "R_Knee"
 class SamplingTrackerConfig:
     samples: Annotated[int, tyro.conf.Suppress] = 256
     """rollouts per window (all elites' children together); `physreaction track --samples`"""
-    elites: int = 16
-    """end states kept per window"""
+    elites: int = 8
+    """end states kept per window. Fewer, deeper lineages: on the 13-clip benchmark at 128 rollouts,
+    8 elites tracked 3.16 s per clip on average against 2.91 s with 16 (longer on 9 of 13 clips)"""
     window_steps: int = 3
     """control steps per window (0.1 s at 30 Hz): what a search commits at a time"""
     horizon_windows: int = 6
