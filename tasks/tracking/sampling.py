@@ -73,6 +73,10 @@ class SamplingTrackerConfig:
     # Tracking cost per humanoid and control step; errors as in the RL tracker's reward terms.
     position_weight: float = 10.0
     """per m^2 of the mean squared body position error"""
+    relative_position_weight: float = 0.0
+    """per m^2 of the mean squared error of the body positions relative to the pelvis (world axes):
+    the pose without where it is, so that a humanoid lagging behind a fast walk is not pulled to
+    lunge after it by position_weight alone"""
     rotation_weight: float = 1.0
     """per rad^2 of the mean squared body rotation angle"""
     root_height_weight: float = 20.0
@@ -86,7 +90,7 @@ class SamplingTrackerConfig:
     backtrack_windows: int = 0
     """on a failure (every kept state has a partner farther than ``failure_distance_m`` from its
     reference), the search goes back this many windows and searches again with new draws, as
-    SAMCON does (Liu et al. 2016); 0: never"""
+    later SAMCON work does; 0: never"""
     max_backtracks: int = 3
     """searches again per failure before the partner is given up (then followed without backtracking)"""
     failure_distance_m: float = 0.3
@@ -211,12 +215,15 @@ class SamplingTracker:
         ref_quat = torch.from_numpy(np.moveaxis(clip.body_quat_w[:, frames], 0, 1)).double()
         ref_joint_vel = torch.from_numpy(np.moveaxis(clip.joint_velocities[:, frames], 0, 1)).double()
         position_error = ((body_pos - ref_pos) ** 2).sum(-1).mean(-1)  # (..., T, H)
+        relative = (body_pos - body_pos[..., :1, :]) - (ref_pos - ref_pos[..., :1, :])
+        relative_position_error = (relative**2).sum(-1).mean(-1)
         angle = 2.0 * torch.acos((body_quat * ref_quat).sum(-1).abs().clamp(max=1.0))  # (..., T, H, 24)
         root_height_error = (body_pos[..., 0, 2] - ref_pos[..., 0, 2]) ** 2
         velocity_error = ((joint_vel - ref_joint_vel) ** 2).mean(-1)
         effort = torch.from_numpy(offsets**2).mean(-1)
         cost = (
             cfg.position_weight * position_error
+            + cfg.relative_position_weight * relative_position_error
             + cfg.rotation_weight * (angle**2).mean(-1)
             + cfg.root_height_weight * root_height_error
             + cfg.root_rotation_weight * angle[..., 0] ** 2
