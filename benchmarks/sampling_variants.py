@@ -8,7 +8,9 @@ library and reports the seconds each partner stays within 0.5 m of its reference
 criterion of ``eval tracker``, ``reaction.metrics.tracking``), their mean, and the wall time. A
 variant is NAME=OVERRIDES, the overrides space-separated KEY=VALUE pairs of
 ``SamplingTrackerConfig`` fields, or ``physics_hz`` of the simulation; ``default=`` runs the defaults.
-Every clip is tracked once per ``--seeds`` seed (the search's perturbations).
+Every clip is tracked once per ``--seeds`` seed (the search's perturbations). With ``--alone`` each
+partner is tracked on its own: the other is replaced by a still copy of the tracked one's first
+frame 20 m away, so the search's whole choice is on one partner (is sharing it what makes them fall?).
 The short window is what makes a comparison affordable on a 2-core CPU: most salsa clips lose a
 partner within their first 2-3 s, so the first 4 s already tell settings apart. The JSON is
 rewritten after every clip.
@@ -45,6 +47,8 @@ class SamplingVariantsArgs:
     seeds: tuple[int, ...] = (0,)
     """search seeds per clip: which partner falls first changes from seed to seed, so comparing
     settings closer than about 0.3 s of the mean takes several"""
+    alone: bool = False
+    """track each partner on its own (the other a still copy 20 m away); the mean is over the tracked partners"""
     threads: int = 1
     """MuJoCo rollout threads (1 leaves the other core to a second run beside this one)"""
     json: Path | None = None
@@ -72,6 +76,21 @@ def parse_variant(text: str) -> tuple[str, dict, dict]:
     return name, tracker, sim
 
 
+def alone_clip(clip, person: int):
+    """``clip`` with the partner of ``person`` replaced by a still copy of person's first frame,
+    20 m away along x: two humanoids that never meet, one of them to track."""
+    arrays = {key: getattr(clip, key).copy() for key in CLIP_ARRAYS}
+    other = 1 - person
+    for key, values in arrays.items():
+        values[other] = 0.0 if key in ("body_lin_vel_w", "body_ang_vel_w", "joint_velocities") else values[person, :1]
+    arrays["root_pos_w"][other, :, 0] += 20.0
+    arrays["body_pos_w"][other, :, :, 0] += 20.0
+    return dataclasses.replace(clip, **arrays)
+
+
+CLIP_ARRAYS = ("root_pos_w", "root_quat_w", "joint_angles", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities", "foot_contact")
+
+
 def run(args: SamplingVariantsArgs) -> dict:
     from reaction.motion.clip import InteractionClip
     from reaction.sim.paired import SimConfig
@@ -85,6 +104,8 @@ def run(args: SamplingVariantsArgs) -> dict:
         raise FileNotFoundError(f"clips not found: {', '.join(missing)} (convert them with `physreaction data convert`)")
     references = [InteractionClip.load(p) for p in paths]
     references = [trim_clip(c, min(c.num_frames, int(round(args.seconds * c.fps)) + 1)) for c in references]
+    # (clip to track, the partner it is scored on: None for both)
+    tasks = [(alone_clip(c, person), person) for c in references for person in (0, 1)] if args.alone else [(c, None) for c in references]
     report = {
         "date": date.today().isoformat(),
         "cpu": platform.processor() or platform.machine(),
@@ -93,6 +114,7 @@ def run(args: SamplingVariantsArgs) -> dict:
         "seconds": args.seconds,
         "seeds": list(args.seeds),
         "clips": list(args.clips),
+        "alone": args.alone,
         "variants": {},
     }
     for name, tracker_overrides, sim_overrides in variants:
@@ -101,24 +123,25 @@ def run(args: SamplingVariantsArgs) -> dict:
         tracker = SamplingTracker(config, sim=sim, threads=args.threads)
         rows = []
         try:
-            for reference in references:
+            for reference, person in tasks:
                 for seed in args.seeds:
                     start = time.perf_counter()
                     result = tracker.track(reference, seed=seed)
                     metrics = score_rollouts([reference], [result.rollout_clip]).metrics
                     rows.append({
                         "clip": reference.name,
+                        **({} if person is None else {"alone": person}),
                         "seed": seed,
                         "tracked_s_per_partner": [round(float(v), 3) for v in metrics["tracked_s"]],
                         "wall_s": round(time.perf_counter() - start, 1),
                     })  # fmt: skip
-                    tracked = [v for row in rows for v in row["tracked_s_per_partner"]]
+                    tracked = [v for row in rows for h, v in enumerate(row["tracked_s_per_partner"]) if row.get("alone", h) == h]
                     report["variants"][name] = {
                         "overrides": {**tracker_overrides, **sim_overrides},
                         "mean_tracked_s_per_partner": float(np.mean(tracked)),
                         "per_clip": rows,
                     }
-                    print(f"{name} {reference.name} seed {seed}: {rows[-1]['tracked_s_per_partner']} s tracked, {rows[-1]['wall_s']} s", flush=True)
+                    print(f"{name} {reference.name}{'' if person is None else f' partner {person} alone'} seed {seed}: {rows[-1]['tracked_s_per_partner']} s tracked, {rows[-1]['wall_s']} s", flush=True)
                     if args.json is not None:
                         atomic_write_text(args.json, json.dumps(report, indent=1))
         finally:
