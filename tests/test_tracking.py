@@ -114,7 +114,7 @@ def test_reset_puts_both_partners_exactly_in_the_reference_state(env):
 def test_reference_state_initialisation_skips_frames_where_the_partners_overlap(env):
     overlap = env.reference_partner_overlap()  # (frames,) m
     limit = env.config.max_start_overlap_m
-    assert int((overlap > limit).sum()) == 8  # the push's hands on the chest (the high five's only touch)
+    assert int((overlap > limit).sum()) == 1  # the push's hands on the shoulders (the high five and the handshake only touch)
     clip_ids = torch.arange(env.library.num_clips).repeat_interleave(500)
     times = env.library.sample_times(clip_ids, generator=torch.Generator().manual_seed(0))
     frames = env.library.clip_start[clip_ids] + (times * env.library.clip_fps[clip_ids]).round().long()

@@ -111,3 +111,30 @@ def partner_overlap(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, ends_b:
     distance = segment_distance(first[..., 0, :], first[..., 1, :], second[..., 0, :], second[..., 1, :])  # (N, 24, 24)
     overlap = radius_b[0, :, None] + radius_b[1, None, :] - distance
     return overlap.flatten(1).amax(-1)
+
+
+def body_mass_properties(config: HumanoidConfig = HumanoidConfig(), dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
+    """(24,) body masses (kg) and (24, 3) centres of mass in each body's frame (m), from the
+    geometry (skeleton.GEOMETRY) and skeleton.DENSITY_KG_M3 as the simulator computes them (a box:
+    8 hx hy hz; a capsule: its cylinder and two half spheres), scaled as in the MJCF."""
+    scale = config.body_scale
+    masses = torch.zeros(sk.NUM_BODIES, dtype=torch.float64)
+    com_b = torch.zeros(sk.NUM_BODIES, 3, dtype=torch.float64)
+    for body, geom in enumerate(sk.GEOMETRY):
+        if isinstance(geom, sk.BoxGeom):
+            volume = 8.0 * float(torch.tensor(geom.half_extents).prod())
+            com_b[body] = torch.tensor(geom.center)
+        else:
+            segment = torch.as_tensor(sk.BODY_OFFSETS[geom.toward_child])
+            length = float(segment.norm()) * (geom.end_fraction - geom.start_fraction)
+            volume = torch.pi * geom.radius**2 * length + 4.0 / 3.0 * torch.pi * geom.radius**3
+            com_b[body] = segment * 0.5 * (geom.start_fraction + geom.end_fraction)
+        masses[body] = volume * sk.DENSITY_KG_M3[body]
+    return (masses * scale**3).to(dtype), (com_b * scale).to(dtype)
+
+
+def center_of_mass_w(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, masses: torch.Tensor, com_b: torch.Tensor) -> torch.Tensor:
+    """(..., 3) the whole humanoid's centre of mass (m): body_pos_w (..., 24, 3), body_quat_w
+    (..., 24, 4) xyzw; masses (24,) and com_b (24, 3) from body_mass_properties."""
+    body_com_w = body_pos_w + quat_apply(body_quat_w, com_b.expand(*body_quat_w.shape[:-1], 3))
+    return (body_com_w * masses[:, None]).sum(-2) / masses.sum()

@@ -220,6 +220,7 @@ class InteractionClip:
             distance = np.linalg.norm(pelvis[0, :, :2] - pelvis[1, :, :2], axis=-1)
             info["partner_distance_m"] = {"min": float(distance.min()), "mean": float(distance.mean()), "max": float(distance.max())}
         info["joint_motion"] = self.joint_motion()
+        info["balance"] = self.balance()
         info.update({k: v for k, v in self.metadata.items() if isinstance(v, (str, int, float, bool, list))})
         return info
 
@@ -242,6 +243,15 @@ class InteractionClip:
             "frame_steps_over_jump_limit": int((jump > MAX_JOINT_JUMP_RAD).sum()),
             "values_outside_range": int(outside.sum()),
         }
+
+    def balance(self) -> list[dict]:
+        """Per person, how far the zero-moment point leaves the feet (reaction.metrics.balance): a
+        humanoid on its own feet cannot follow a motion whose ZMP lies outside its soles, as where
+        partners hold and pull each other."""
+        from reaction.metrics.balance import balance_report
+
+        # The soles are the default humanoid's: a clip keeps its bodies' poses, not their sizes.
+        return [balance_report(self.body_pos_w[p], self.body_quat_w[p], self.foot_contact[p], self.fps) for p in range(self.num_persons)]
 
     def joint_motion_warnings(self) -> list[str]:
         """Human-readable problems found by ``joint_motion`` (empty when the clip is fine)."""
