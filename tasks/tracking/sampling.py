@@ -68,6 +68,13 @@ class SamplingTrackerConfig:
     follower runs on at 0.4 m/s where the reference stops, and falls after 1.1 s)"""
     carry: float = 0.7
     """share of the last knot of the parent's plan that its shifted plan ends with"""
+    velocity_feedforward: float = 0.0
+    """share of the reference joint velocity fed forward into the targets: the PD's damping pulls
+    against any motion (torque kp (target - q) - kd qd), so a hinge swinging at the reference speed
+    lags kd / kp (0.1 s) behind its target; targets ref + share * kd / kp * ref velocity make the
+    damping act on the velocity error instead. Measured at 1.0 with 8 elites, seeds 0 and 1: 2.84 s
+    tracked per partner on the 4-s test against 2.87 s without, 8 of 16 built-in partner attempts to
+    the end against 9; so 0 by default"""
     seed: Annotated[int, tyro.conf.Suppress] = 0
     """`physreaction track --seed`"""
     # Tracking cost per humanoid and control step; errors as in the RL tracker's reward terms.
@@ -255,7 +262,12 @@ class SamplingTracker:
         start_time = time.perf_counter()
         rng = np.random.default_rng(cfg.seed if seed is None else seed)
         H, D = HUMANOIDS_PER_WORLD, sk.NUM_DOFS
-        reference_angles = np.moveaxis(clip.joint_angles, 0, 1).astype(np.float64)  # (T, H, D)
+        # (T, H, D) rad: what the sampled offsets are added to, the reference angles (plus the
+        # velocity feed-forward where configured).
+        base_targets = np.moveaxis(clip.joint_angles, 0, 1).astype(np.float64)
+        if cfg.velocity_feedforward:
+            lag_s = (sk.DOF_DAMPING / sk.DOF_STIFFNESS).astype(np.float64)  # (D,)
+            base_targets = base_targets + cfg.velocity_feedforward * lag_s * np.moveaxis(clip.joint_velocities, 0, 1)
         first = self.first_state(clip)
         elites = first
         knots_per_plan = cfg.horizon_windows + 1
@@ -277,13 +289,13 @@ class SamplingTracker:
             parents = np.arange(cfg.samples) % len(elites)
             plans = self._sample_plans(rng, elite_plans[parents], unperturbed=np.arange(cfg.samples) < len(elites))
             offsets = self._plan_offsets(plans, horizon)  # (B, horizon, H, D)
-            targets = reference_angles[target_frames][None] + offsets
+            targets = base_targets[target_frames][None] + offsets
             states = self.engine.rollout(elites.take(parents), targets)
             rollouts += cfg.samples * horizon
             partner_cost = self.partner_step_cost(states, offsets, clip, target_frames).sum(-2)  # (B, H)
             keep = np.argsort(self.ranking_score(partner_cost), kind="stable")[: cfg.elites]
             parent_keep, plan_keep = parents[keep], plans[keep]
-            window_targets = reference_angles[target_frames[:steps]][None] + self._plan_offsets(plan_keep, steps)
+            window_targets = base_targets[target_frames[:steps]][None] + self._plan_offsets(plan_keep, steps)
             # The kept plans' first window is committed, stepped once more for the warm starts.
             elites, _, _ = self.engine.advance(elites.take(parent_keep), window_targets)
             elite_plans = plan_keep
@@ -316,7 +328,7 @@ class SamplingTracker:
         _, physics, torques, forces = self.engine.advance(first, pd_targets[None], contact_forces=True)
         physics = np.concatenate([first.physics, physics[0]], axis=0)
         frames = np.arange(1, clip.num_frames)
-        cost = self.step_cost(physics[1:], pd_targets - reference_angles[1:], clip, frames)
+        cost = self.step_cost(physics[1:], pd_targets - base_targets[1:], clip, frames)
         return SamplingResult(
             pd_targets=pd_targets,
             physics=physics,
