@@ -23,7 +23,6 @@ from reaction.humanoid.mjcf import HumanoidConfig
 from reaction.math import quat_apply
 
 GRAVITY_M_S2 = 9.81
-FOOT_BODIES = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")  # the order of InteractionClip.foot_contact
 
 
 def zero_moment_point_xy(com_w: np.ndarray, fps: float) -> np.ndarray:
@@ -35,10 +34,11 @@ def zero_moment_point_xy(com_w: np.ndarray, fps: float) -> np.ndarray:
 
 
 def sole_corners_xy(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, config: HumanoidConfig = HumanoidConfig()) -> np.ndarray:
-    """(..., 4, 4, 2) ground-plane corners (m) of the soles of the four foot bodies (FOOT_BODIES
-    order): the bottom face of each box, posed. body_pos_w (..., 24, 3), body_quat_w (..., 24, 4)."""
+    """(..., 4, 4, 2) ground-plane corners (m) of the soles of the four foot bodies, in the order
+    of skeleton.FEET_BODY_NAMES (as InteractionClip.foot_contact): the bottom face of each box,
+    posed. body_pos_w (..., 24, 3), body_quat_w (..., 24, 4)."""
     corners = []
-    for name in FOOT_BODIES:
+    for name in sk.FEET_BODY_NAMES:
         body = sk.body_index(name)
         geom = sk.GEOMETRY[body]
         half = torch.tensor(geom.half_extents, dtype=body_pos_w.dtype) * config.body_scale

@@ -182,6 +182,7 @@ def _pendulum_com(zmp_xy: np.ndarray, height_m: float) -> np.ndarray:
     between both ends."""
     frames = len(zmp_xy)
     k = height_m / GRAVITY_M_S2 * FPS**2
+    # Tridiagonal, solved densely: the built-ins last seconds (180 frames, a 0.3 MB matrix).
     system = np.zeros((frames, frames))
     system[0, 0] = system[-1, -1] = 1.0
     interior = np.arange(1, frames - 1)
