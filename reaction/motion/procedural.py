@@ -22,7 +22,6 @@ from reaction.humanoid.geometry import (
     center_of_mass_w,
     collision_points_b,
     lowest_body_points_z,
-    lowest_point_z,
 )
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.math import (
@@ -276,12 +275,12 @@ def reach(person: Person, side: str, target_w: np.ndarray, weight: np.ndarray, r
 
 # ----------------------------------------------------------------------------------------------
 _MASSES, _COM_B = body_mass_properties(dtype=torch.float64)
-# Standing: the rest pose's legs with the lowest sole corner on the ground.
-_STANDING_PELVIS_Z = -float(lowest_point_z(_REST, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64).expand(sk.NUM_BODIES, 4), *collision_points_b(dtype=torch.float64)))
 _ANKLE_REST = {side: _REST[sk.body_index(f"{side}_Ankle")].numpy() for side in ("L", "R")}
+_REST_BODY_LOWEST = lowest_body_points_z(_REST, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64).expand(sk.NUM_BODIES, 4), *collision_points_b(dtype=torch.float64))
+# Standing: the rest pose with its lowest sole corner on the ground.
+_STANDING_PELVIS_Z = -float(_REST_BODY_LOWEST.min())
 # Each ankle's height above its own sole (ankle and toe boxes) at rest: SMPL's legs differ by a few
 # millimetres, so a planted foot is put on the ground by its own sole.
-_REST_BODY_LOWEST = lowest_body_points_z(_REST, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64).expand(sk.NUM_BODIES, 4), *collision_points_b(dtype=torch.float64))
 _ANKLE_ABOVE_SOLE = {
     side: float(_ANKLE_REST[side][2] - min(_REST_BODY_LOWEST[sk.body_index(f"{side}_Ankle")], _REST_BODY_LOWEST[sk.body_index(f"{side}_Toe")]))
     for side in ("L", "R")
