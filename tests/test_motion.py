@@ -275,6 +275,49 @@ def test_grounding_stands_each_partner_on_the_floor_and_keeps_their_placement():
     assert np.allclose(clip.root_pos_w[..., :2], root_pos[..., :2].numpy())  # only heights change
 
 
+def test_grounding_turns_rolled_stance_feet_flat_and_keeps_the_rest_of_the_pose():
+    """Mocap feet on the ground come rolled (about 10 deg on salsa): grounding turns them flat
+    where they are near the floor, keeps a foot in the air as it is and every hinge above the
+    ankles, and stands the person on the flat soles."""
+    from reaction.humanoid.geometry import collision_points_b, lowest_body_points_z
+    from reaction.math import quat_apply
+    from reaction.motion.grounding import grounded_clip
+
+    frames = 12
+    angles = torch.zeros(2, frames, NUM_DOFS)
+    angles[..., sk.DOF_NAMES.index("L_Ankle_x")] = 0.17  # rolled 10 deg
+    angles[..., sk.DOF_NAMES.index("R_Ankle_y")] = -0.12  # toes up 7 deg
+    angles[..., sk.DOF_NAMES.index("L_Shoulder_x")] = 0.5
+    angles[1, :, sk.DOF_NAMES.index("R_Hip_y")] = -1.2  # the reactor lifts its right leg high...
+    angles[1, :, sk.DOF_NAMES.index("R_Knee_y")] = 1.2
+    angles[1, :, sk.DOF_NAMES.index("R_Ankle_y")] = 0.4  # ...with the foot pointed
+    root_pos = torch.tensor([[0.0, 0.0, 0.95], [1.5, 0.0, 0.95]])[:, None].repeat(1, frames, 1)
+    root_quat = torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(2, frames, 4)
+    clip = grounded_clip(root_pos, root_quat, angles, "rolled_feet", {}, "<test>")
+    body_quat = torch.from_numpy(clip.body_quat_w).double()
+    up = quat_apply(body_quat, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(*body_quat.shape[:-1], 3))[..., 2]
+    tilt_deg = torch.rad2deg(torch.acos(up.clamp(max=1.0)))  # (P, T, 24)
+    foot = {name: sk.body_index(name) for name in sk.FEET_BODY_NAMES}
+    assert (tilt_deg[0][:, list(foot.values())] < 0.5).all()  # the actor stands on both feet
+    assert (tilt_deg[1][:, [foot["L_Ankle"], foot["L_Toe"]]] < 0.5).all()
+    lifted = clip.joint_angles[1, :, sk.DOF_NAMES.index("R_Ankle_y")]
+    assert np.allclose(lifted, 0.4, atol=1e-5)  # the foot in the air keeps its point
+    above_ankles = [i for i, name in enumerate(sk.DOF_NAMES) if not name.startswith(("L_Ankle", "R_Ankle", "L_Toe", "R_Toe"))]
+    assert np.allclose(clip.joint_angles[..., above_ankles], angles[..., above_ankles].numpy(), atol=1e-6)
+    # The actor's soles stand where those of the same pose with unrolled feet stand.
+    points, radius = collision_points_b()
+    unrolled_angles = angles.clone()
+    unrolled_angles[..., [sk.DOF_NAMES.index("L_Ankle_x"), sk.DOF_NAMES.index("R_Ankle_y")]] = 0.0
+    unrolled = grounded_clip(root_pos, root_quat, unrolled_angles, "flat_feet", {}, "<test>", flat_feet=False)
+    lowest, expected = (
+        lowest_body_points_z(torch.from_numpy(c.body_pos_w[0]), torch.from_numpy(c.body_quat_w[0]), points, radius)[:, list(foot.values())]
+        for c in (clip, unrolled)
+    )  # fmt: skip
+    assert torch.allclose(lowest, expected, atol=1e-5)
+    unflattened = grounded_clip(root_pos, root_quat, angles, "rolled_feet", {}, "<test>", flat_feet=False)
+    assert np.allclose(unflattened.joint_angles, angles.numpy(), atol=1e-6)
+
+
 def test_builtin_interactions_are_kinematically_plausible():
     from reaction.humanoid.geometry import collision_capsules_b, partner_overlap
 

@@ -49,14 +49,15 @@ def test_info_nce_equals_the_hand_computed_value_for_three_samples():
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     """The built-in interactions tracked by plain reference PD (the sampling tracker with one
-    sample): a few seconds of physically simulated demos of both partners, in 4 clips."""
+    sample and no feed-forward): a few seconds of physically simulated demos of both partners, in
+    4 clips."""
     from reaction.motion.procedural import builtin_clips
     from tasks.tracking.demos import DemoJobConfig, generate_demos
     from tasks.tracking.sampling import SamplingTrackerConfig
 
     folder = tmp_path_factory.mktemp("demos") / "demos"
     config = DemoJobConfig(attempts=1, min_window_s=0.3, margin_s=0.0, shard_steps=200)
-    generate_demos(builtin_clips(), folder, config, SamplingTrackerConfig(samples=1, elites=1), threads=1)
+    generate_demos(builtin_clips(), folder, config, SamplingTrackerConfig(samples=1, elites=1, torque_feedforward=0.0, velocity_feedforward=0.0), threads=1)
     return folder
 
 

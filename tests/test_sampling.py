@@ -89,13 +89,13 @@ def test_window_search_tracks_better_than_plain_reference_pd_and_replays_exactly
 
 
 def test_backtracking_searches_again_from_earlier_states_and_still_replays_exactly():
-    """A failure distance no search can hold (1 cm) makes every window a failure: the search goes
+    """A failure distance no search can hold (0.1 mm) makes every window a failure: the search goes
     back at most max_backtracks times, gives the partners up, and its result is still the exact
     replay of its targets from the first state."""
     from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
 
     clip = _first_frames(builtin_clips(["high_five"])[0], 16)
-    config = SamplingTrackerConfig(samples=8, elites=2, horizon_windows=2, backtrack_windows=2, max_backtracks=2, failure_distance_m=0.01)
+    config = SamplingTrackerConfig(samples=8, elites=2, horizon_windows=2, backtrack_windows=2, max_backtracks=2, failure_distance_m=1e-4)
     tracker = SamplingTracker(config, threads=1)
     try:
         steps = []
@@ -124,6 +124,34 @@ def test_plans_perturb_the_legs_and_trunk_more_than_the_arms(tracker):
     expected_std = {"L_Knee": legs_and_trunk, "Spine": legs_and_trunk, "L_Elbow": rest, "Head": rest}
     for body, expected in expected_std.items():
         assert np.allclose(std[dof_slice(body)], expected, rtol=0.05), body
+
+
+def test_the_reference_torques_hold_a_crouch_that_plain_pd_lets_sag(tracker):
+    """Both partners stand still in a crouch: the torques the reference takes on its feet hold the
+    knees against gravity, and fed forward, they keep the knees within a tenth of the sag of plain
+    reference PD."""
+    from reaction.humanoid.skeleton import DOF_NAMES, DOF_STIFFNESS
+    from reaction.motion.grounding import grounded_clip
+    from reaction.sim.inverse_dynamics import reference_joint_torques
+
+    frames = 31
+    angles = torch.zeros(2, frames, NUM_DOFS, dtype=torch.float64)
+    for side in "LR":
+        for hinge, angle in (("Hip_y", -0.4), ("Knee_y", 0.8), ("Ankle_y", -0.4)):  # flat feet
+            angles[..., DOF_NAMES.index(f"{side}_{hinge}")] = angle
+    root_pos = torch.tensor([[0.0, 0.0, 0.9], [1.5, 0.0, 0.9]], dtype=torch.float64)[:, None].repeat(1, frames, 1)
+    root_quat = torch.tensor([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 0.0]], dtype=torch.float64)[:, None].repeat(1, frames, 1)
+    clip = grounded_clip(root_pos, root_quat, angles, "crouch", {}, "<test>")
+    torques = reference_joint_torques(tracker.engine, clip)  # (T, H, D)
+    knee = DOF_NAMES.index("L_Knee_y")
+    assert torques.shape == (frames, 2, NUM_DOFS) and (torques[:, :, knee] < -20.0).all()  # knees held against gravity
+    reference = np.moveaxis(clip.joint_angles, 0, 1).astype(np.float64)
+    first = tracker.first_state(clip)
+    knee_error = {}
+    for name, targets in (("plain", reference), ("feedforward", reference + torques / DOF_STIFFNESS)):
+        _, physics, _ = tracker.engine.advance(first, targets[None, 1:])
+        knee_error[name] = np.abs(tracker.engine.coordinates(physics[0]).joint_angles[..., knee] - reference[1:, :, knee]).mean()
+    assert knee_error["plain"] > 0.02 and knee_error["feedforward"] < 0.1 * knee_error["plain"]
 
 
 def test_a_fallen_partner_does_not_decide_which_samples_are_kept(tracker):

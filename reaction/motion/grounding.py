@@ -16,6 +16,7 @@ from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.humanoid.mjcf import HumanoidConfig
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
+from reaction.motion.feet import flat_feet_joint_angles, flat_feet_share
 
 GROUND_PERCENTILE = 25.0
 """Percentile of a person's per-frame lowest geometry point that is put at z = 0: low enough that
@@ -44,13 +45,23 @@ def grounded_clip(
     source: str,
     fps: float = CANONICAL_FPS,
     humanoid: HumanoidConfig = HumanoidConfig(),
+    flat_feet: bool = True,
 ) -> InteractionClip:
-    """A clip from root poses and angles (P, T, ...), each person lifted or lowered onto the ground."""
+    """A clip from root poses and angles (P, T, ...), each person lifted or lowered onto the ground;
+    with ``flat_feet``, feet near the ground are turned flat onto it (``reaction.motion.feet``)
+    and the person is put on the ground again."""
     root_pos_w = torch.as_tensor(root_pos_w).detach().cpu().double().clone()
     root_quat_w = torch.as_tensor(root_quat_w).detach().cpu().double()
     joint_angles = torch.as_tensor(joint_angles).detach().cpu().double()
-    body_pos_w, body_quat_w = HumanoidKinematics(humanoid, dtype=torch.float64).forward(root_pos_w, root_quat_w, joint_angles)
+    kinematics = HumanoidKinematics(humanoid, dtype=torch.float64)
+    body_pos_w, body_quat_w = kinematics.forward(root_pos_w, root_quat_w, joint_angles)
     root_pos_w[..., 2] -= ground_offsets(body_pos_w, body_quat_w, humanoid)[:, None]
+    if flat_feet:
+        body_pos_w, body_quat_w = kinematics.forward(root_pos_w, root_quat_w, joint_angles)
+        share = flat_feet_share(body_pos_w, body_quat_w, fps, humanoid)
+        joint_angles = flat_feet_joint_angles(body_quat_w, joint_angles, share)
+        body_pos_w, body_quat_w = kinematics.forward(root_pos_w, root_quat_w, joint_angles)
+        root_pos_w[..., 2] -= ground_offsets(body_pos_w, body_quat_w, humanoid)[:, None]
     return InteractionClip.from_joint_angles(
         root_pos_w, root_quat_w, joint_angles, fps=fps, name=name, metadata=metadata, humanoid=humanoid, source=source
     )

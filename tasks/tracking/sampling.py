@@ -1,7 +1,9 @@
 """A tracker that needs no training: sampling-based tracking of both partners (SAMCON-style).
 
 The clip is advanced in windows of a few control steps. For every kept ("elite") state, perturbed
-PD targets for the window are sampled around the reference angles, all of them are simulated from
+PD targets for the window are sampled around the reference angles (plus the feed-forward that makes
+the PD produce the torques the reference takes on its feet, ``reaction.sim.inverse_dynamics``, and
+its joint velocities' damping), all of them are simulated from
 that state at once (both partners in each world), scored by the tracking cost, and the best few
 end states are kept for the next window (Liu et al. 2010, "Sampling-based contact-rich motion
 control"; the cost terms follow the RL tracker's reward terms). At the clip's end the best path is
@@ -38,6 +40,7 @@ from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.motion.clip import InteractionClip
 from reaction.sim.batched_rollout import SimulationRollout
+from reaction.sim.inverse_dynamics import reference_joint_torques
 from reaction.sim.mujoco_rollout import ContactForces, MujocoRollout, WorldState
 from reaction.sim.paired import HUMANOIDS_PER_WORLD, SimConfig
 
@@ -68,13 +71,21 @@ class SamplingTrackerConfig:
     follower runs on at 0.4 m/s where the reference stops, and falls after 1.1 s)"""
     carry: float = 0.7
     """share of the last knot of the parent's plan that its shifted plan ends with"""
-    velocity_feedforward: float = 0.0
+    torque_feedforward: float = 1.0
+    """share of the torques the reference takes on its feet (``reaction.sim.inverse_dynamics``)
+    fed forward into the targets as tau / kp: a PD holding a load makes its torque only after
+    sagging away from its target (a crouched knee by 0.05 rad; 0.003 with it). With the velocity
+    feed-forward, open-loop PD alone follows high_five and wave_and_wave_back to their ends (2.0-2.4
+    s without), and the search at 128 rollouts tracks 12 of 16 built-in partner attempts to the end
+    (8 without), G-MPJPE 50-75 mm where both partners reach it; on the salsa 4-s test (flat feet)
+    2.80 s against 2.91 without, within seed noise"""
+    velocity_feedforward: float = 1.0
     """share of the reference joint velocity fed forward into the targets: the PD's damping pulls
     against any motion (torque kp (target - q) - kd qd), so a hinge swinging at the reference speed
     lags kd / kp (0.1 s) behind its target; targets ref + share * kd / kp * ref velocity make the
-    damping act on the velocity error instead. Measured at 1.0 with 8 elites, seeds 0 and 1: 2.84 s
-    tracked per partner on the 4-s test against 2.87 s without, 8 of 16 built-in partner attempts to
-    the end against 9; so 0 by default"""
+    damping act on the velocity error instead. Alone it changed little (2.84 s on the salsa 4-s
+    test against 2.87, 8 against 9 of 16 built-in partner attempts to the end); with the torque
+    feed-forward, the PD produces the reference's torques on the reference state"""
     seed: Annotated[int, tyro.conf.Suppress] = 0
     """`physreaction track --seed`"""
     # Tracking cost per humanoid and control step; errors as in the RL tracker's reward terms.
@@ -171,6 +182,7 @@ class SamplingTracker:
         else:
             raise ValueError(f"engine must be 'mujoco' or 'simulation', got {engine!r}")
         self.engine_name = engine
+        self._mujoco_model: MujocoRollout | None = None  # see _inverse_dynamics_engine
         self.kinematics = [HumanoidKinematics(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         geometry = [collision_points_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         self._points_b = torch.stack([p for p, _ in geometry])
@@ -181,6 +193,17 @@ class SamplingTracker:
 
     def close(self) -> None:
         self.engine.close()
+        if self._mujoco_model is not None:
+            self._mujoco_model.close()
+
+    def _inverse_dynamics_engine(self) -> MujocoRollout:
+        """The MuJoCo C model of the paired world for inverse dynamics: the engine itself where
+        it is one, else one built for it once."""
+        if isinstance(self.engine, MujocoRollout):
+            return self.engine
+        if self._mujoco_model is None:
+            self._mujoco_model = MujocoRollout(dataclasses.replace(self.sim_config, device="cpu"), threads=1)
+        return self._mujoco_model
 
     # ------------------------------------------------------------------------------------------
     def first_state(self, clip: InteractionClip) -> WorldState:
@@ -268,6 +291,9 @@ class SamplingTracker:
         if cfg.velocity_feedforward:
             lag_s = (sk.DOF_DAMPING / sk.DOF_STIFFNESS).astype(np.float64)  # (D,)
             base_targets = base_targets + cfg.velocity_feedforward * lag_s * np.moveaxis(clip.joint_velocities, 0, 1)
+        if cfg.torque_feedforward:
+            torques = reference_joint_torques(self._inverse_dynamics_engine(), clip)  # (T, H, D)
+            base_targets = base_targets + cfg.torque_feedforward * torques / sk.DOF_STIFFNESS.astype(np.float64)
         first = self.first_state(clip)
         elites = first
         knots_per_plan = cfg.horizon_windows + 1
