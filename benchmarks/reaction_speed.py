@@ -36,6 +36,9 @@ class ReactionSpeedArgs:
     steps: int = 300
     """control steps per measurement"""
     json: Path | None = None
+    profile: Path | None = None
+    """GPU: also write the Torch profiler's table (CUDA and CPU time per operation and kernel) over
+    20 reaction steps at the largest size, to see where the time above the bare simulation goes"""
 
 
 def _cpu_name() -> str:
@@ -96,6 +99,20 @@ def _sync(sim) -> None:
         torch.cuda.synchronize(sim.torch_device)
 
 
+def _write_profile(env, frames, path: Path) -> None:
+    from torch.profiler import ProfilerActivity, profile
+
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if env.sim.torch_device.type == "cuda" else [])
+    with profile(activities=activities) as prof:
+        for t in range(20):
+            env.step(frames[t])
+        _sync(env.sim)
+    averages = prof.key_averages()
+    tables = [averages.table(sort_by=key, row_limit=40) for key in ("self_cuda_time_total", "self_cpu_time_total")
+              if activities[-1] == ProfilerActivity.CUDA or key == "self_cpu_time_total"]  # fmt: skip
+    atomic_write_text(path, "\n\n".join(tables) + "\n")
+
+
 def run_batched(args: ReactionSpeedArgs) -> dict:
     from envs.reaction_env import ReactionEnv
     from reaction.motion.procedural import builtin_clips
@@ -132,6 +149,8 @@ def run_batched(args: ReactionSpeedArgs) -> dict:
             "bare_sim_pair_steps_per_s": bare_rate,
             "share_of_bare": react_rate / bare_rate,
         }
+        if args.profile is not None and pairs == max(args.pairs):
+            _write_profile(env, frames, args.profile)
         del env, sim
         if args.json is not None:  # each size as it finishes: a run cut short keeps what it measured
             atomic_write_text(args.json, json.dumps({"device": args.device, "card": card, "per_pairs": results, "finished": False}, indent=2) + "\n")

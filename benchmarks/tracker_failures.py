@@ -35,6 +35,10 @@ class TrackerFailuresArgs:
     steps: int = 40
     contact_window: int = 5
     device: str = "cpu"
+    feedforward: bool = False
+    """run with the reference's PD feed-forward in the residual's offset (``TrackingTaskConfig.torque_feedforward``
+    and ``velocity_feedforward`` at 1), whatever the checkpoint was trained with: reference PD then
+    means targets that produce the reference's torques"""
     json: Path | None = None
 
 
@@ -47,7 +51,8 @@ def run(args: TrackerFailuresArgs) -> dict:
         raise ValueError(f"--num-envs counts humanoids and must be even (two per world), got {args.num_envs}")
     device = torch_device(args.device)
     clips = load_clips(args.motions, args.builtin)
-    loaded = load_tracker(args.checkpoint, clips, args.num_envs // 2, args.device, hard_motion_sampling=False)
+    feedforward = {"torque_feedforward": 1.0, "velocity_feedforward": 1.0} if args.feedforward else {}
+    loaded = load_tracker(args.checkpoint, clips, args.num_envs // 2, args.device, hard_motion_sampling=False, **feedforward)
     saved, task, env, vec_env, actor = loaded.saved, loaded.task, loaded.env, loaded.vec_env, loaded.actor
     worlds, clip_count = env.num_worlds, len(clips)
 
@@ -90,6 +95,7 @@ def run(args: TrackerFailuresArgs) -> dict:
         "steps": args.steps,
         "device": str(device),
         "contact_window_steps": args.contact_window,
+        "feedforward": args.feedforward,
         "policy": rollout(policy=True),
         "reference_pd": rollout(policy=False),
     }

@@ -10,7 +10,7 @@ hard-motion sampling and NaN recovery. Everything is batched over worlds (W) and
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 
@@ -50,6 +50,13 @@ class EnvConfig:
     terminations: list[TerminationTerm] = field(default_factory=list)
     action_scale: float = float(torch.pi)  # PD target = offset + action_scale * clip(action, -1, 1)
     residual_actions: bool = False  # offset = the reference's next joint angles (else 0: absolute targets)
+    torque_feedforward: float = 0.0
+    """residual actions only: the offset also holds this share of the reference's torques over kp
+    (``reaction.sim.inverse_dynamics.reference_pd_feedforward``), so that a zero action makes the
+    PD produce the torques the reference takes on its feet instead of sagging until it does"""
+    velocity_feedforward: float = 0.0
+    """residual actions only: the offset also holds this share of kd / kp times the reference's
+    hinge velocities (the damping then acts on the velocity error)"""
     max_episode_s: float = 10.0
     random_start: bool = True  # RSI at a random clip time; False: every episode starts at t = 0
     max_start_overlap_m: float | None = 0.02
@@ -79,6 +86,9 @@ class PairedMotionEnv:
         if library.device != self.device:
             raise ValueError(f"the motion library is on {library.device}, the simulation on {self.device}")
         self.library = library
+        self._feedforward = config.residual_actions and bool(config.torque_feedforward or config.velocity_feedforward)
+        if self._feedforward:
+            self._set_pd_feedforward()
         self.num_worlds = self.sim.num_worlds
         self.dt = config.sim.control_dt
         self.max_episode_steps = int(round(config.max_episode_s / self.dt))
@@ -101,6 +111,23 @@ class PairedMotionEnv:
         if config.random_start and config.max_start_overlap_m is not None:  # only RSI draws start frames
             library.restrict_start_frames(self.reference_partner_overlap() <= config.max_start_overlap_m)
         self.reset_all()
+
+    def _set_pd_feedforward(self) -> None:
+        """Compute the feed-forward of every library clip once (MuJoCo's inverse dynamics on the CPU)."""
+        from reaction.sim.inverse_dynamics import reference_pd_feedforward
+
+        engine = None
+        if self.config.torque_feedforward:
+            from reaction.sim.mujoco_rollout import MujocoRollout
+
+            engine = MujocoRollout(replace(self.config.sim, num_worlds=1, device="cpu", cpu_solver="mujoco"), threads=1)
+        try:
+            self.library.set_pd_feedforward([
+                reference_pd_feedforward(engine, clip, self.config.torque_feedforward, self.config.velocity_feedforward) for clip in self.library.clips
+            ])  # fmt: skip
+        finally:
+            if engine is not None:
+                engine.close()
 
     def reference_partner_overlap(self, frames_per_chunk: int = 2048) -> torch.Tensor:
         """(total_frames,) deepest overlap (m) of the partners' bodies in every library frame (<= 0: apart)."""
@@ -201,6 +228,8 @@ class PairedMotionEnv:
         targets = self.config.action_scale * self.actions
         if self.config.residual_actions:
             targets = targets + self.reference(1).joint_angles
+            if self._feedforward:
+                targets = targets + self.reference(1).pd_feedforward
         self.sim.step(targets)
         self.clip_time = self.clip_time + self.dt
         self.episode_steps += 1

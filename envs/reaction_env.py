@@ -39,6 +39,9 @@ class ReactionEnv:
         self._targets = torch.zeros(W, 2, sk.NUM_DOFS, device=sim.torch_device)
         self._lower = torch.tensor(sk.DOF_LOWER_RAD, dtype=torch.float32, device=sim.torch_device)
         self._upper = torch.tensor(sk.DOF_UPPER_RAD, dtype=torch.float32, device=sim.torch_device)
+        # A device constant: a tensor made from a Python list in the step would be a host-to-device
+        # copy, which Torch follows with a stream synchronisation.
+        self._identity_quat = torch.tensor([0.0, 0.0, 0.0, 1.0], device=sim.torch_device)
 
     def reset(self, world_mask: torch.Tensor, actor: dict[str, torch.Tensor], reactor: dict[str, torch.Tensor]) -> None:
         """Reset the worlds where world_mask (W,) holds to the given states (W, ...) per human
@@ -68,9 +71,7 @@ class ReactionEnv:
         actor_next = {key: value.to(self.sim.torch_device, torch.float32) for key, value in actor_next.items()}
         finite_input = torch.stack([torch.isfinite(v).flatten(1).all(-1) for v in actor_next.values()]).all(0)
         clean = {key: torch.nan_to_num(value) for key, value in actor_next.items()}
-        clean["root_quat_w"] = torch.where(
-            finite_input[:, None], clean["root_quat_w"], torch.tensor([0.0, 0.0, 0.0, 1.0], device=self.sim.torch_device)
-        )
+        clean["root_quat_w"] = torch.where(finite_input[:, None], clean["root_quat_w"], self._identity_quat)
         # Targets past a hinge's range only push it into its limit: they are held at the range.
         reactor_targets = torch.maximum(torch.minimum(self.policy(self.observation(clean)), self._upper), self._lower)
         self._targets[:, self.actor] = clean["joint_angles"] if actor_pd_targets is None else actor_pd_targets

@@ -6,10 +6,12 @@ import dataclasses
 import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
 from reaction.humanoid import NUM_BODIES, NUM_DOFS
+from reaction.humanoid.skeleton import dof_slice
 from reaction.math import quat_from_axis_angle
 from reaction.motion import MotionDataError
 from reaction.motion.library import MotionLibrary
@@ -120,6 +122,28 @@ def test_reference_state_initialisation_skips_frames_where_the_partners_overlap(
     frames = env.library.clip_start[clip_ids] + (times * env.library.clip_fps[clip_ids]).round().long()
     assert (overlap[frames] <= limit).all()
     assert len(set(frames.tolist())) > 150  # still spread over the clips
+
+
+def test_zero_residual_targets_are_the_reference_plus_its_torque_feedforward(env):
+    from reaction.sim.inverse_dynamics import reference_pd_feedforward
+    from reaction.sim.mujoco_rollout import MujocoRollout
+
+    assert env.config.torque_feedforward == 1.0 and env.config.velocity_feedforward == 1.0  # the task's defaults
+    env.start_clips(torch.tensor([0, 1]), torch.tensor([1.0, 2.0]))  # frames 30 and 60
+    env.step(torch.zeros(2, 2, NUM_DOFS), auto_reset=False)
+    engine = MujocoRollout(dataclasses.replace(env.config.sim, num_worlds=1, device="cpu", cpu_solver="mujoco"), threads=1)
+    try:
+        for world, (clip, frame) in enumerate(zip(env.library.clips, (31, 61))):
+            offsets = reference_pd_feedforward(engine, clip)[frame]  # (2, 69)
+            expected = torch.as_tensor(clip.joint_angles[:, frame] + offsets, dtype=torch.float32)
+            assert torch.allclose(env.sim.pd_target[world], expected, atol=1e-4)
+            assert np.abs(offsets[:, dof_slice("L_Knee")]).max() > 0.005  # the knees take real torque: not a no-op
+    finally:
+        engine.close()
+    # A checkpoint trained before the feed-forward existed keeps acting without it.
+    legacy = {k: v for k, v in dataclasses.asdict(TrackingTaskConfig()).items() if not k.endswith("feedforward")}
+    assert TrackingTaskConfig.from_dict(legacy).torque_feedforward == 0.0
+    assert TrackingTaskConfig.from_dict(dataclasses.asdict(TrackingTaskConfig())).velocity_feedforward == 1.0
 
 
 def test_reset_lifts_a_reference_pose_that_sinks_into_the_ground(env):

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from reaction.humanoid import skeleton as sk
 from reaction.io.files import is_temp_file
 from reaction.math import quat_slerp
 from reaction.motion.clip import InteractionClip
@@ -37,6 +38,8 @@ class MotionState:
     body_lin_vel_w: torch.Tensor
     body_ang_vel_w: torch.Tensor
     foot_contact: torch.Tensor
+    pd_feedforward: torch.Tensor | None = None
+    """(N, P, 69) rad added to the reference angles as PD targets (``MotionLibrary.set_pd_feedforward``); None: not set"""
 
 
 def find_clip_files(inputs: list[str | os.PathLike]) -> list[Path]:
@@ -94,10 +97,21 @@ class MotionLibrary:
         self.frame_bin = self.clip_first_bin[clip_of_frame] + bin_in_clip
         self.frame_clip = clip_of_frame
         self.frame_time_s = frame_in_clip.float() / self.clip_fps[clip_of_frame]
+        self.clips = list(clips)  # the source of per-clip quantities computed later (set_pd_feedforward)
 
     @classmethod
     def from_paths(cls, inputs: list[str | os.PathLike], device: str | torch.device = "cpu") -> MotionLibrary:
         return cls([InteractionClip.load(path) for path in find_clip_files(inputs)], device=device)
+
+    def set_pd_feedforward(self, per_clip: list[np.ndarray]) -> None:
+        """Per clip (T, P, 69) rad (``reaction.sim.inverse_dynamics.reference_pd_feedforward``),
+        blended like the joint velocities in every later query."""
+        if len(per_clip) != self.num_clips:
+            raise ValueError(f"feed-forward for {len(per_clip)} clips, the library holds {self.num_clips}")
+        for clip, offsets in zip(self.clips, per_clip):
+            if offsets.shape != (clip.num_frames, self.num_persons, sk.NUM_DOFS):
+                raise ValueError(f"{clip.name}: feed-forward of shape {offsets.shape}, expected {(clip.num_frames, self.num_persons, sk.NUM_DOFS)}")
+        self.frames["pd_feedforward"] = torch.as_tensor(np.concatenate(per_clip, axis=0), dtype=torch.float32, device=self.device)
 
     @property
     def total_frames(self) -> int:
@@ -207,6 +221,9 @@ class MotionLibrary:
         # Blend along the shorter way round so that angles near +-pi do not sweep the circle.
         difference = torch.remainder(b - a + torch.pi, 2 * torch.pi) - torch.pi
         out["joint_angles"] = a + difference * _expand(blend, a)
+        if "pd_feedforward" in self.frames:
+            a, b = self.frames["pd_feedforward"][index0], self.frames["pd_feedforward"][index1]
+            out["pd_feedforward"] = torch.lerp(a, b, _expand(blend, a))
         nearest = torch.where(blend[:, None, None] < 0.5, self.frames["foot_contact"][index0], self.frames["foot_contact"][index1])
         return MotionState(**out, foot_contact=nearest)
 

@@ -91,6 +91,23 @@ def reference_joint_torques(
     return torques
 
 
+def reference_pd_feedforward(
+    engine: MujocoRollout | None, clip: InteractionClip, torque_share: float = 1.0, velocity_share: float = 1.0
+) -> np.ndarray:
+    """(T, H, D) rad to add to the reference angles of ``clip`` as PD targets, so that the PD
+    produces the reference's torques on the reference state: ``torque_share`` * tau / kp (tau of
+    ``reference_joint_torques``) + ``velocity_share`` * kd / kp * reference hinge velocity (the
+    damping then acts on the velocity error, not against the motion). ``engine`` may be None
+    where ``torque_share`` is 0."""
+    offsets = np.zeros((clip.num_frames, clip.num_persons, sk.NUM_DOFS))
+    stiffness = sk.DOF_STIFFNESS.astype(np.float64)
+    if velocity_share:
+        offsets += velocity_share * (sk.DOF_DAMPING / stiffness) * np.moveaxis(clip.joint_velocities, 0, 1)
+    if torque_share:
+        offsets += torque_share * reference_joint_torques(engine, clip) / stiffness
+    return offsets
+
+
 def _foot_box_geoms(engine: MujocoRollout) -> np.ndarray:
     """(H, 4) the MuJoCo geom of each foot body (skeleton.FEET_BODY_NAMES order), per humanoid."""
     rows = {int(row): geom for geom, row in enumerate(engine._geom_row) if row >= 0}

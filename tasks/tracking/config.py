@@ -66,6 +66,10 @@ class TrackingRewardConfig:
     local_position_k: float = 100.0
 
 
+LEGACY_TASK_VALUES = {"torque_feedforward": 0.0, "velocity_feedforward": 0.0}
+"""task fields added after checkpoints were trained, with the behaviour those checkpoints had"""
+
+
 @dataclass(frozen=True)
 class TrackingTaskConfig:
     """The tracking task. Worlds, device and seed come from the command's own --num-envs,
@@ -88,6 +92,12 @@ class TrackingTaskConfig:
     """PD target = next reference angles + action_scale * action (else action_scale = pi, absolute)"""
     action_scale: float = 0.5
     """rad per action unit of the residual"""
+    torque_feedforward: float = 1.0
+    """share of the reference's torques (over kp) in the residual's offset, as the sampling
+    tracker's: with it a zero action holds a loaded joint at its reference instead of letting it
+    sag until the PD error makes the torque (``EnvConfig.torque_feedforward``)"""
+    velocity_feedforward: float = 1.0
+    """share of kd / kp times the reference's hinge velocities in the residual's offset"""
     seed: Annotated[int, tyro.conf.Suppress] = 0
     cpu_solver: str = "warp"
     """on the CPU: warp (MuJoCo-Warp kernels) or mujoco (MuJoCo's C library, one world)"""
@@ -100,8 +110,9 @@ class TrackingTaskConfig:
 
     @classmethod
     def from_dict(cls, values: dict, **overrides) -> TrackingTaskConfig:
-        """Inverse of dataclasses.asdict (as stored in checkpoints), with overrides."""
-        values = {**values, **overrides}
+        """Inverse of dataclasses.asdict (as stored in checkpoints), with overrides; a field a
+        checkpoint predates takes the value it was trained under (LEGACY_TASK_VALUES)."""
+        values = {**LEGACY_TASK_VALUES, **values, **overrides}
         if isinstance(values.get("rewards"), dict):
             values["rewards"] = TrackingRewardConfig(**values["rewards"])
         return cls(**values)
@@ -179,6 +190,8 @@ def make_tracking_env_config(task: TrackingTaskConfig = TrackingTaskConfig()) ->
         hard_motion_sampling=task.hard_motion_sampling,
         residual_actions=task.residual_actions,
         action_scale=task.action_scale if task.residual_actions else float(torch.pi),
+        torque_feedforward=task.torque_feedforward,
+        velocity_feedforward=task.velocity_feedforward,
         seed=task.seed,
     )
 

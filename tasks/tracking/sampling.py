@@ -40,7 +40,7 @@ from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.motion.clip import InteractionClip
 from reaction.sim.batched_rollout import SimulationRollout
-from reaction.sim.inverse_dynamics import reference_joint_torques
+from reaction.sim.inverse_dynamics import reference_pd_feedforward
 from reaction.sim.mujoco_rollout import ContactForces, MujocoRollout, WorldState
 from reaction.sim.paired import HUMANOIDS_PER_WORLD, SimConfig
 
@@ -285,15 +285,12 @@ class SamplingTracker:
         start_time = time.perf_counter()
         rng = np.random.default_rng(cfg.seed if seed is None else seed)
         H, D = HUMANOIDS_PER_WORLD, sk.NUM_DOFS
-        # (T, H, D) rad: what the sampled offsets are added to, the reference angles (plus the
-        # velocity feed-forward where configured).
+        # (T, H, D) rad: what the sampled offsets are added to, the reference angles plus the
+        # feed-forward where configured.
         base_targets = np.moveaxis(clip.joint_angles, 0, 1).astype(np.float64)
-        if cfg.velocity_feedforward:
-            lag_s = (sk.DOF_DAMPING / sk.DOF_STIFFNESS).astype(np.float64)  # (D,)
-            base_targets = base_targets + cfg.velocity_feedforward * lag_s * np.moveaxis(clip.joint_velocities, 0, 1)
-        if cfg.torque_feedforward:
-            torques = reference_joint_torques(self._inverse_dynamics_engine(), clip)  # (T, H, D)
-            base_targets = base_targets + cfg.torque_feedforward * torques / sk.DOF_STIFFNESS.astype(np.float64)
+        if cfg.velocity_feedforward or cfg.torque_feedforward:
+            engine = self._inverse_dynamics_engine() if cfg.torque_feedforward else None
+            base_targets = base_targets + reference_pd_feedforward(engine, clip, cfg.torque_feedforward, cfg.velocity_feedforward)
         first = self.first_state(clip)
         elites = first
         knots_per_plan = cfg.horizon_windows + 1

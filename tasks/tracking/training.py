@@ -21,7 +21,7 @@ from reaction.io.files import atomic_write_text
 from reaction.motion.clip import InteractionClip
 from reaction.motion.library import MotionLibrary
 from tasks.tracking.clips import load_clips
-from tasks.tracking.config import PpoConfig, TrackingTaskConfig, make_tracking_env_config, rsl_rl_train_config
+from tasks.tracking.config import LEGACY_TASK_VALUES, PpoConfig, TrackingTaskConfig, make_tracking_env_config, rsl_rl_train_config
 from tasks.tracking.policy import CHECKPOINT_FORMAT, export_tracker, read_checkpoint, torch_device
 from tasks.tracking.runner import TrackerRunner
 
@@ -101,7 +101,7 @@ def _resumed_ppo_history(resumed: dict, args: TrainingConfig) -> tuple[list[dict
 def _check_compatible(infos: dict, args: TrainingConfig, path: Path) -> None:
     expected = checkpoint_infos(args)
     for key in ("task", "ppo"):
-        saved = json.loads(json.dumps(infos[key]))
+        saved = json.loads(json.dumps({**LEGACY_TASK_VALUES, **infos[key]} if key == "task" else infos[key]))
         wanted = json.loads(json.dumps(expected[key]))
         for may_differ in RUNTIME_ONLY_PPO_KEYS + STEP_SIZE_PPO_KEYS:  # they do not change the experiment
             saved.pop(may_differ, None)
