@@ -16,6 +16,10 @@ Deviations from the project's tracker spec, and why:
   joint to the T-pose and ends each episode within a few steps; the residual form starts from
   plain reference PD and learns balance corrections, which fits our short GPU budgets. The
   applied PD targets (what demonstrations record) are absolute joint angles either way.
+- The residual's offset also holds the reference's PD feed-forward (tau / kp + kd / kp * reference
+  hinge velocity, ``reaction.sim.inverse_dynamics``): plain reference PD sags under load and lags
+  a moving joint; with it a zero action fails in 1.35% of humanoid steps from reset states instead
+  of 2.02% (salsa and built-ins, README), so PPO starts from a better base.
 - The learning rate starts at 1e-3 and follows rsl-rl's adaptive schedule (KL target 0.01, bounds
   1e-5 to 1e-2), which can leave the spec's 2e-5 to 1e-4 band; ``--ppo.schedule fixed`` keeps it.
   rsl-rl logs the rate it uses (Loss/learning_rate). The value loss is not clipped (see PpoConfig).
