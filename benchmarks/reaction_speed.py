@@ -102,15 +102,14 @@ def _sync(sim) -> None:
 def _write_profile(env, frames, path: Path) -> None:
     from torch.profiler import ProfilerActivity, profile
 
-    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if env.sim.torch_device.type == "cuda" else [])
-    with profile(activities=activities) as prof:
+    on_gpu = env.sim.torch_device.type == "cuda"
+    with profile(activities=[ProfilerActivity.CPU, ProfilerActivity.CUDA] if on_gpu else [ProfilerActivity.CPU]) as prof:
         for t in range(20):
             env.step(frames[t])
         _sync(env.sim)
     averages = prof.key_averages()
-    tables = [averages.table(sort_by=key, row_limit=40) for key in ("self_cuda_time_total", "self_cpu_time_total")
-              if activities[-1] == ProfilerActivity.CUDA or key == "self_cpu_time_total"]  # fmt: skip
-    atomic_write_text(path, "\n\n".join(tables) + "\n")
+    sort_keys = ["self_cuda_time_total", "self_cpu_time_total"] if on_gpu else ["self_cpu_time_total"]
+    atomic_write_text(path, "\n\n".join(averages.table(sort_by=key, row_limit=40) for key in sort_keys) + "\n")
 
 
 def run_batched(args: ReactionSpeedArgs) -> dict:
