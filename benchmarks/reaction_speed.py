@@ -36,6 +36,9 @@ class ReactionSpeedArgs:
     steps: int = 300
     """control steps per measurement"""
     json: Path | None = None
+    graph: bool = True
+    """GPU: also measure the environment with its control step recorded as one CUDA graph, and how
+    far its reactor targets are from the step-by-step environment's over the first steps"""
     profile: Path | None = None
     """GPU: also write the Torch profiler's table (CUDA and CPU time per operation and kernel) over
     20 reaction steps at the largest size, to see where the time above the bare simulation goes"""
@@ -124,19 +127,38 @@ def run_batched(args: ReactionSpeedArgs) -> dict:
     for pairs in args.pairs:
         clips = [base[i % len(base)] for i in range(pairs)]
         sim = PairedSimulation(SimConfig(num_worlds=pairs, device=args.device, check_inputs=False))
-        env = ReactionEnv(sim, _policy())
+        policy = _policy()
+        env = ReactionEnv(sim, policy)
         every = torch.ones(pairs, dtype=torch.bool, device=sim.torch_device)
         zero = np.zeros(pairs, dtype=np.int64)
-        env.reset(every, clip_states(clips, 0, zero, sim.torch_device), clip_states(clips, 1, zero, sim.torch_device))
+        start_states = (clip_states(clips, 0, zero, sim.torch_device), clip_states(clips, 1, zero, sim.torch_device))
         frames = [clip_states(clips, 0, np.full(pairs, 1 + t % 100), sim.torch_device) for t in range(100)]
-        for t in range(min(20, args.steps)):  # warm-up: kernels compiled, graph captured
-            env.step(frames[t])
-        _sync(sim)
-        start = time.perf_counter()
-        for t in range(args.steps):
-            env.step(frames[t % 100])
-        _sync(sim)
-        react_rate = pairs * args.steps / (time.perf_counter() - start)
+
+        def rate(environment) -> float:
+            environment.reset(every, *start_states)
+            for t in range(min(20, args.steps)):  # warm-up: kernels compiled, graphs recorded
+                environment.step(frames[t])
+            _sync(environment.sim)
+            start = time.perf_counter()
+            for t in range(args.steps):
+                environment.step(frames[t % 100])
+            _sync(environment.sim)
+            return pairs * args.steps / (time.perf_counter() - start)
+
+        react_rate = rate(env)
+        graphed = {}
+        if args.graph and sim.torch_device.type == "cuda":
+            try:
+                graph_env = ReactionEnv(sim, policy, cuda_graph=True)
+                graphed["reaction_graph_pair_steps_per_s"] = rate(graph_env)
+                # The same 10 steps from the same reset, step by step and replayed.
+                outputs = []
+                for environment in (env, graph_env):
+                    environment.reset(every, *start_states)
+                    outputs.append(torch.stack([environment.step(frames[t]) for t in range(10)]))
+                graphed["graph_max_target_difference_rad"] = float((outputs[0] - outputs[1]).abs().max())
+            except Exception as error:  # a failed recording still leaves the step-by-step numbers
+                graphed["graph_error"] = f"{type(error).__name__}: {error}"
         targets = sim.pd_target.clone()
         start = time.perf_counter()
         for _ in range(args.steps):
@@ -147,7 +169,10 @@ def run_batched(args: ReactionSpeedArgs) -> dict:
             "reaction_pair_steps_per_s": react_rate,
             "bare_sim_pair_steps_per_s": bare_rate,
             "share_of_bare": react_rate / bare_rate,
+            **graphed,
         }
+        if "reaction_graph_pair_steps_per_s" in graphed:
+            results[str(pairs)]["graph_share_of_bare"] = graphed["reaction_graph_pair_steps_per_s"] / bare_rate
         if args.profile is not None and pairs == max(args.pairs):
             _write_profile(env, frames, args.profile)
         del env, sim

@@ -5,7 +5,9 @@ live source), the actor is driven toward it by PD targets equal to its joint ang
 targets, e.g. demo actions), and the reactor by the policy reading s_sim_t = (actor now, reactor
 now, actor next). The features are reaction.learning.states' (the same as in training). Nothing
 leaves the device in the step path: a world that turns non-finite is reset to its last reset
-state by a mask, and counted.
+state by a mask, and counted. On CUDA the work around the physics step can be recorded once as
+two CUDA graphs and replayed (``cuda_graph``): a step is then three graph launches (before the
+physics, the physics, after it) instead of a few hundred small ones.
 
 Shapes: W worlds, H = 2 humans per world, 24 bodies, 69 hinges.
 """
@@ -25,7 +27,9 @@ STATE_KEYS = ("root_pos_w", "root_quat_w", "joint_angles", "root_lin_vel_w", "ro
 class ReactionEnv:
     """The reactor policy in every world of a PairedSimulation; the actor is humanoid ``actor_index``."""
 
-    def __init__(self, sim: PairedSimulation, policy: ReactorPolicy, actor_index: int = 0):
+    def __init__(self, sim: PairedSimulation, policy: ReactorPolicy, actor_index: int = 0, cuda_graph: bool = False):
+        """cuda_graph: on a CUDA simulation, run each step after the first as the replay of graphs
+        recorded once (per variant: with or without given actor targets); ignored on the CPU."""
         if actor_index not in (0, 1):
             raise ValueError(f"actor index must be 0 or 1, got {actor_index}")
         self.sim = sim
@@ -42,6 +46,11 @@ class ReactionEnv:
         # A device constant: a tensor made from a Python list in the step would be a host-to-device
         # copy, which Torch follows with a stream synchronisation.
         self._identity_quat = torch.tensor([0.0, 0.0, 0.0, 1.0], device=sim.torch_device)
+        self.use_cuda_graph = cuda_graph and sim.torch_device.type == "cuda"
+        # Per variant (actor targets given or not): the input buffers the recorded graphs read,
+        # and the graphs with the reactor targets' buffer once recorded.
+        self._graph_inputs: dict[bool, tuple[dict[str, torch.Tensor], torch.Tensor | None]] = {}
+        self._graphs: dict[bool, tuple[torch.cuda.CUDAGraph, torch.cuda.CUDAGraph, torch.Tensor]] = {}
 
     def reset(self, world_mask: torch.Tensor, actor: dict[str, torch.Tensor], reactor: dict[str, torch.Tensor]) -> None:
         """Reset the worlds where world_mask (W,) holds to the given states (W, ...) per human
@@ -51,7 +60,8 @@ class ReactionEnv:
             pair = [None, None]
             pair[self.actor], pair[self.reactor] = actor[key], reactor[key]
             state[key] = torch.stack(pair, dim=1).to(self.sim.torch_device, torch.float32)
-            self._start[key] = torch.where(world_mask.reshape(-1, 1, 1), state[key], self._start[key])
+            # In place: a recorded step graph reads these buffers.
+            self._start[key].copy_(torch.where(world_mask.reshape(-1, 1, 1), state[key], self._start[key]))
         self.sim.reset_masked(world_mask, **self._start)
 
     def observation(self, actor_next: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -66,9 +76,52 @@ class ReactionEnv:
 
     @torch.no_grad()
     def step(self, actor_next: dict[str, torch.Tensor], actor_pd_targets: torch.Tensor | None = None) -> torch.Tensor:
-        """One control step of every world; returns the reactor's PD targets (W, 69) rad. A world
-        whose actor input or physics is not finite restarts from its last reset state."""
-        actor_next = {key: value.to(self.sim.torch_device, torch.float32) for key, value in actor_next.items()}
+        """One control step of every world; returns the reactor's PD targets (W, 69) rad.
+
+        actor_next: the actor's next state per world (keys STATE_KEYS, (W, ...)); actor_pd_targets:
+        (W, 69) rad, default the next joint angles. A world whose actor input or physics is not
+        finite restarts from its last reset state."""
+        actor_next = {key: actor_next[key].to(self.sim.torch_device, torch.float32) for key in STATE_KEYS}
+        if actor_pd_targets is not None:
+            actor_pd_targets = actor_pd_targets.to(self.sim.torch_device, torch.float32)
+        if not self.use_cuda_graph:
+            return self._step(actor_next, actor_pd_targets)
+        variant = actor_pd_targets is not None
+        if variant not in self._graph_inputs:
+            # The first step of a variant runs as is: it compiles and allocates what the
+            # recording must find ready, and leaves the buffers the graph will read.
+            self._graph_inputs[variant] = ({key: value.clone() for key, value in actor_next.items()},
+                                           None if actor_pd_targets is None else actor_pd_targets.clone())  # fmt: skip
+            return self._step(actor_next, actor_pd_targets)
+        inputs, targets = self._graph_inputs[variant]
+        for key, value in actor_next.items():
+            inputs[key].copy_(value)
+        if targets is not None:
+            targets.copy_(actor_pd_targets)
+        if variant not in self._graphs:
+            # Two graphs around the physics step (itself a Warp graph): what leads to the PD
+            # targets, and the recovery of broken worlds after it.
+            act, recover = torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph()
+            with self.sim.record_graph(act):
+                reactor_targets, finite_input = self._act(inputs, targets)
+            with self.sim.record_graph(recover):
+                self._recover(finite_input)
+            self._graphs[variant] = (act, recover, reactor_targets)
+        act, recover, reactor_targets = self._graphs[variant]
+        act.replay()
+        self.sim.step(self._targets)
+        recover.replay()
+        return reactor_targets.clone()
+
+    def _step(self, actor_next: dict[str, torch.Tensor], actor_pd_targets: torch.Tensor | None) -> torch.Tensor:
+        reactor_targets, finite_input = self._act(actor_next, actor_pd_targets)
+        self.sim.step(self._targets)
+        self._recover(finite_input)
+        return reactor_targets
+
+    def _act(self, actor_next: dict[str, torch.Tensor], actor_pd_targets: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both humans' PD targets into self._targets; returns the reactor's (W, 69) and which
+        worlds' actor input is finite (W,)."""
         finite_input = torch.stack([torch.isfinite(v).flatten(1).all(-1) for v in actor_next.values()]).all(0)
         clean = {key: torch.nan_to_num(value) for key, value in actor_next.items()}
         clean["root_quat_w"] = torch.where(finite_input[:, None], clean["root_quat_w"], self._identity_quat)
@@ -79,8 +132,10 @@ class ReactionEnv:
         self._targets.copy_(
             torch.where(finite_input[:, None, None] & torch.isfinite(self._targets), self._targets, self.sim.pd_target)
         )
-        self.sim.step(self._targets)
+        return reactor_targets, finite_input
+
+    def _recover(self, finite_input: torch.Tensor) -> None:
+        """Worlds whose input or physics is not finite restart from their last reset state."""
         broken = ~(torch.isfinite(self.sim.joint_q).flatten(1).all(-1) & finite_input)
         self.nonfinite_resets += broken.sum()
         self.sim.reset_masked(broken, **self._start)
-        return reactor_targets

@@ -54,7 +54,7 @@ def _stacked(clip, frame, person, worlds):
 
 def test_session_and_batched_environment_give_the_same_reactor_motion_and_a_nan_world_resets_alone(policy):
     from envs.reaction_env import ReactionEnv
-    from reaction.sim.paired import PairedSimulation, SimConfig
+    from reaction.sim.paired import PairedSimulation, SimConfig, SimulationInputError
 
     clip = high_five()
     steps = 8
@@ -67,6 +67,11 @@ def test_session_and_batched_environment_give_the_same_reactor_motion_and_a_nan_
     session.close()
 
     sim = PairedSimulation(SimConfig(num_worlds=2, device="cpu"))
+    # The recorded step graph is a CUDA path: on the CPU it is switched off, and asking for a
+    # recording says why.
+    assert not ReactionEnv(sim, policy, cuda_graph=True).use_cuda_graph
+    with pytest.raises(SimulationInputError, match="CUDA"), sim.record_graph(None):
+        pass
     env = ReactionEnv(sim, policy)
     env.reset(torch.ones(2, dtype=torch.bool), _stacked(clip, 0, 0, 2), _stacked(clip, 0, 1, 2))
     for t in range(steps):

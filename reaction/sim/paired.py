@@ -238,6 +238,7 @@ class PairedSimulation:
         self.pd_target.copy_(self.joint_angles)
         self.graph = None
         self._warp_stream = wp.get_stream(self.device) if self.device.is_cuda else None
+        self._capture_stream = None  # the Warp view of Torch's stream while record_graph records
         if self.device.is_cuda and config.use_cuda_graph:
             self._capture()
             self.reset_worlds(torch.arange(self.num_worlds, device=self.torch_device), **self.default_reset_state())
@@ -372,6 +373,12 @@ class PairedSimulation:
         if pd_target is not None:
             self._check_tensor("pd_target", pd_target, (self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_DOFS))
             self.pd_target.copy_(pd_target)
+        if self._capture_stream is not None:
+            raise SimulationInputError(
+                "the physics step cannot be recorded into a Torch graph (record_graph): MuJoCo-Warp's solver loop is a "
+                "conditional graph node that restarts the capture, which Torch's allocator does not follow; record the "
+                "work before and after the step as graphs of their own"
+            )
         with self._warp_scope(), wp.ScopedDevice(self.device):
             if self.graph is not None:
                 wp.capture_launch(self.graph)
@@ -381,8 +388,38 @@ class PairedSimulation:
             self.joint_torque.view(-1).copy_(torch.from_numpy(self.solver.mj_data.actuator_force))
 
     @contextlib.contextmanager
+    def record_graph(self, graph: torch.cuda.CUDAGraph):
+        """Record the Torch and the simulation's Warp work issued inside into ``graph`` (CUDA).
+
+        Both run on one Torch stream that Warp knows as an external capture, so an environment's
+        work around the physics step (features, the simulation's kinematics, policy, PD targets,
+        masked resets) becomes one graph launch instead of a few hundred small ones. The physics
+        step itself is not allowed inside (it is a graph of its own, see ``step``). The work inside
+        is recorded, not run; tensors it reads and writes must keep their storage between replays
+        (update them in place), and the NaN checks of ``check_inputs`` (a host sync each) are left
+        out of it."""
+        if not self.device.is_cuda:
+            raise SimulationInputError("CUDA graphs need a CUDA device")
+        stream = torch.cuda.Stream(self.torch_device)
+        stream.wait_stream(torch.cuda.current_stream(self.torch_device))
+        warp_stream = wp.stream_from_torch(stream)
+        with wp.ScopedDevice(self.device), wp.ScopedStream(warp_stream, sync_enter=False), torch.cuda.graph(graph, stream=stream):
+            wp.capture_begin(stream=warp_stream, external=True, force_module_load=False)
+            self._capture_stream = warp_stream
+            try:
+                yield
+            finally:
+                self._capture_stream = None
+                wp.capture_end(stream=warp_stream)
+
+    @contextlib.contextmanager
     def _warp_scope(self):
         """Order Warp's stream after Torch's queued work and Torch's after Warp's (no host sync)."""
+        if self._capture_stream is not None:
+            # Recording: Warp and Torch already share the capturing stream.
+            with wp.ScopedStream(self._capture_stream, sync_enter=False):
+                yield
+            return
         if self._warp_stream is None:
             yield
             return
@@ -568,7 +605,7 @@ class PairedSimulation:
             raise SimulationInputError(f"{name} must have shape {shape}, got {tuple(value.shape)}")
         if value.device != self.torch_device:
             raise SimulationInputError(f"{name} is on {value.device}, the simulation runs on {self.torch_device}")
-        if self.config.check_inputs and not bool(torch.isfinite(value).all()):
+        if self.config.check_inputs and self._capture_stream is None and not bool(torch.isfinite(value).all()):
             raise SimulationInputError(f"{name} contains NaN or infinite values")
 
     def _check_world_ids(self, world_ids: torch.Tensor) -> torch.Tensor:
