@@ -403,8 +403,13 @@ class PairedSimulation:
         stream = torch.cuda.Stream(self.torch_device)
         stream.wait_stream(torch.cuda.current_stream(self.torch_device))
         warp_stream = wp.stream_from_torch(stream)
-        with wp.ScopedDevice(self.device), wp.ScopedStream(warp_stream, sync_enter=False), torch.cuda.graph(graph, stream=stream):
-            wp.capture_begin(stream=warp_stream, external=True, force_module_load=False)
+        # One capture mode on both sides (Warp's default): Warp resumes an external capture in it.
+        with (
+            wp.ScopedDevice(self.device),
+            wp.ScopedStream(warp_stream, sync_enter=False),
+            torch.cuda.graph(graph, stream=stream, capture_error_mode="thread_local"),
+        ):
+            wp.capture_begin(stream=warp_stream, external=True, force_module_load=False, capture_mode=wp.CaptureMode.THREAD_LOCAL)
             self._capture_stream = warp_stream
             try:
                 yield
