@@ -164,6 +164,20 @@ def test_a_fallen_partner_does_not_decide_which_samples_are_kept(tracker):
     assert tracker.ranking_score(np.array([[0.4, 0.4], [0.2, 0.4]])).argmin() == 1
 
 
+def test_the_capture_point_runs_ahead_of_a_humanoid_moving_faster_than_its_reference(tracker):
+    """The same poses drifting forward 1 cm per frame (0.3 m/s): the capture point moves by the
+    drift plus 0.3 m/s over omega = sqrt(g / com height), ahead of where the body is."""
+    clip = builtin_clips(["high_five"])[0]
+    frames = np.arange(10, 20)
+    pos = torch.from_numpy(np.moveaxis(clip.body_pos_w[:, frames], 0, 1)).double()  # (T, H, 24, 3)
+    quat = torch.from_numpy(np.moveaxis(clip.body_quat_w[:, frames], 0, 1)).double()
+    drift = 0.01 * torch.arange(len(frames), dtype=torch.float64)[:, None, None, None] * torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    lead = tracker._capture_point(pos + drift, quat, clip.fps) - tracker._capture_point(pos, quat, clip.fps) - drift[:, :, 0, :2]
+    com_height = pos[..., 0, 2]  # the pelvis, within a few cm of the centre of mass standing
+    np.testing.assert_allclose(lead[..., 0].numpy(), (0.3 * torch.sqrt(com_height / 9.81)).numpy(), rtol=0.1)
+    np.testing.assert_allclose(lead[..., 1].numpy(), 0.0, atol=1e-9)
+
+
 def test_mujoco_rollout_contact_forces_are_the_paired_simulations():
     """Both backends sort contacts into the same per-body partner and ground forces (the demo
     datasets record them from either): arm in arm, the hands touch in the first step."""

@@ -36,8 +36,10 @@ import torch
 import tyro
 
 from reaction.humanoid import skeleton as sk
-from reaction.humanoid.geometry import collision_points_b, lowest_point_z
+from reaction.humanoid.geometry import body_mass_properties, collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
+from reaction.math import quat_apply
+from reaction.metrics.balance import GRAVITY_M_S2
 from reaction.motion.clip import InteractionClip
 from reaction.sim.batched_rollout import SimulationRollout
 from reaction.sim.inverse_dynamics import reference_pd_feedforward
@@ -105,6 +107,12 @@ class SamplingTrackerConfig:
     """per (rad/s)^2 of the mean squared hinge velocity error"""
     effort_weight: float = 0.1
     """per rad^2 of the mean squared offset of the PD targets from the reference"""
+    capture_point_weight: float = 0.0
+    """per m^2 of the horizontal distance between the simulated and the reference capture points
+    (c + v / omega, centre of mass c and its velocity v, omega = sqrt(g / c_z): where a
+    humanoid would have to step to stop; Pratt et al. 2006): it tells a humanoid falling over its
+    stance foot from one merely off its path before its positions do. Off: on the salsa 4-s test it
+    kept partners up 2.82 s at 10 and 2.65 s at 50 against 2.86 s without (seeds 0 and 1)"""
     backtrack_windows: int = 0
     """on a failure (every kept state has a partner farther than ``failure_distance_m`` from its
     reference), the search goes back this many windows and searches again with new draws, as
@@ -187,6 +195,9 @@ class SamplingTracker:
         geometry = [collision_points_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         self._points_b = torch.stack([p for p, _ in geometry])
         self._radius_b = torch.stack([r for _, r in geometry])
+        mass_properties = [body_mass_properties(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
+        self._body_masses = torch.stack([m for m, _ in mass_properties])  # (H, 24) kg
+        self._body_com_b = torch.stack([c for _, c in mass_properties])  # (H, 24, 3) m
         self._noise_std_rad = np.full(sk.NUM_DOFS, config.noise_rad)  # (D,)
         for body in LEG_AND_TRUNK_BODIES:
             self._noise_std_rad[sk.dof_slice(body)] = config.leg_and_trunk_noise_rad
@@ -251,6 +262,9 @@ class SamplingTracker:
         root_height_error = (body_pos[..., 0, 2] - ref_pos[..., 0, 2]) ** 2
         velocity_error = ((joint_vel - ref_joint_vel) ** 2).mean(-1)
         effort = torch.from_numpy(offsets**2).mean(-1)
+        capture_point_error = torch.zeros_like(effort)
+        if cfg.capture_point_weight > 0 and len(frames) >= 2:
+            capture_point_error = ((self._capture_point(body_pos, body_quat, clip.fps) - self._capture_point(ref_pos, ref_quat, clip.fps)) ** 2).sum(-1)
         cost = (
             cfg.position_weight * position_error
             + cfg.relative_position_weight * relative_position_error
@@ -259,8 +273,19 @@ class SamplingTracker:
             + cfg.root_rotation_weight * angle[..., 0] ** 2
             + cfg.joint_velocity_weight * velocity_error
             + cfg.effort_weight * effort
+            + cfg.capture_point_weight * capture_point_error
         )
         return cost.numpy()
+
+    def _capture_point(self, body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, fps: float) -> torch.Tensor:
+        """(..., T, H, 2) capture points (m) of body poses (..., T, H, 24, ...) at consecutive
+        control steps, the centre-of-mass velocity by differences along T (one-sided at the ends)."""
+        masses, com_b = self._body_masses, self._body_com_b
+        body_com_w = body_pos_w + quat_apply(body_quat_w, com_b.expand_as(body_pos_w))
+        com = (body_com_w * masses[..., None]).sum(-2) / masses.sum(-1)[:, None]  # (..., T, H, 3)
+        velocity = torch.gradient(com, spacing=1.0 / fps, dim=-3)[0]
+        omega = torch.sqrt(GRAVITY_M_S2 / com[..., 2:3].clamp(min=0.1))
+        return com[..., :2] + velocity[..., :2] / omega
 
     def body_distance(self, physics: np.ndarray, clip: InteractionClip, frame: int) -> np.ndarray:
         """Mean body distance (..., H) in m of states (..., nstate) to the clip's reference at ``frame``."""
