@@ -37,8 +37,9 @@ class ReactionSpeedArgs:
     """control steps per measurement"""
     json: Path | None = None
     graph: bool = True
-    """GPU: also measure the environment with its control step recorded as one CUDA graph, and how
-    far its reactor targets are from the step-by-step environment's over the first steps"""
+    """GPU: also measure the environment with the work around its physics step recorded as CUDA
+    graphs (``ReactionEnv(cuda_graph=True)``), and how far its reactor targets are from the
+    step-by-step environment's over the first 10 steps"""
     profile: Path | None = None
     """GPU: also write the Torch profiler's table (CUDA and CPU time per operation and kernel) over
     20 reaction steps at the largest size, to see where the time above the bare simulation goes"""

@@ -370,15 +370,15 @@ class PairedSimulation:
 
     def step(self, pd_target: torch.Tensor | None = None) -> None:
         """Advance one control step (decimation physics substeps) with PD targets (W, H, 69) in rad."""
-        if pd_target is not None:
-            self._check_tensor("pd_target", pd_target, (self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_DOFS))
-            self.pd_target.copy_(pd_target)
         if self._capture_stream is not None:
             raise SimulationInputError(
                 "the physics step cannot be recorded into a Torch graph (record_graph): MuJoCo-Warp's solver loop is a "
                 "conditional graph node that restarts the capture, which Torch's allocator does not follow; record the "
                 "work before and after the step as graphs of their own"
             )
+        if pd_target is not None:
+            self._check_tensor("pd_target", pd_target, (self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_DOFS))
+            self.pd_target.copy_(pd_target)
         with self._warp_scope(), wp.ScopedDevice(self.device):
             if self.graph is not None:
                 wp.capture_launch(self.graph)
@@ -395,9 +395,8 @@ class PairedSimulation:
         work around the physics step (features, the simulation's kinematics, policy, PD targets,
         masked resets) becomes one graph launch instead of a few hundred small ones. The physics
         step itself is not allowed inside (it is a graph of its own, see ``step``). The work inside
-        is recorded, not run; tensors it reads and writes must keep their storage between replays
-        (update them in place), and the NaN checks of ``check_inputs`` (a host sync each) are left
-        out of it."""
+        is recorded, not run, and must not wait for the host (no ``.item()``, no input checks); the
+        tensors it reads and writes must keep their storage between replays (update them in place)."""
         if not self.device.is_cuda:
             raise SimulationInputError("CUDA graphs need a CUDA device")
         stream = torch.cuda.Stream(self.torch_device)
@@ -610,7 +609,7 @@ class PairedSimulation:
             raise SimulationInputError(f"{name} must have shape {shape}, got {tuple(value.shape)}")
         if value.device != self.torch_device:
             raise SimulationInputError(f"{name} is on {value.device}, the simulation runs on {self.torch_device}")
-        if self.config.check_inputs and self._capture_stream is None and not bool(torch.isfinite(value).all()):
+        if self.config.check_inputs and not bool(torch.isfinite(value).all()):
             raise SimulationInputError(f"{name} contains NaN or infinite values")
 
     def _check_world_ids(self, world_ids: torch.Tensor) -> torch.Tensor:
