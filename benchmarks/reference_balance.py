@@ -19,7 +19,6 @@ from datetime import date
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from reaction.io.files import atomic_write_text
 
@@ -57,12 +56,9 @@ def _summary(outside_m: np.ndarray) -> dict:
 
 
 def run(args: ReferenceBalanceArgs) -> dict:
-    from reaction.humanoid.geometry import body_mass_properties, center_of_mass_w
-    from reaction.metrics.balance import smooth_in_time, sole_corners_xy, support_polygon_distance, zero_moment_point_xy
+    from reaction.metrics.balance import zmp_outside_soles_m
     from reaction.motion.clip import InteractionClip
 
-    # The default humanoid's masses and soles, as InteractionClip.balance: a clip keeps its bodies' poses, not their sizes.
-    masses, com_b = body_mass_properties(dtype=torch.float64)
     paths = sorted(args.motions.glob("*.npz"))
     if not paths:
         raise SystemExit(f"no clips (*.npz) in {args.motions}")
@@ -74,10 +70,8 @@ def run(args: ReferenceBalanceArgs) -> dict:
         meet = hands_meet_frame(clip, args.hands_meet_m)
         persons = []
         for person in range(2):
-            pos = torch.as_tensor(clip.body_pos_w[person], dtype=torch.float64)
-            quat = torch.as_tensor(clip.body_quat_w[person], dtype=torch.float64)
-            com = smooth_in_time(center_of_mass_w(pos, quat, masses, com_b).numpy(), 0.1 * clip.fps)
-            outside = support_polygon_distance(zero_moment_point_xy(com, clip.fps), sole_corners_xy(pos, quat), clip.foot_contact[person])
+            # The default humanoid's masses and soles, as InteractionClip.balance: a clip keeps its bodies' poses, not their sizes.
+            outside = zmp_outside_soles_m(clip.body_pos_w[person], clip.body_quat_w[person], clip.foot_contact[person], clip.fps)
             persons.append({"before_hands_meet": _summary(outside[:meet]), "after": _summary(outside[meet:])})
         clips[clip.name] = {"hands_meet_s": round(meet / clip.fps, 2), "persons": persons}
         print(f"{clip.name}: hands meet at {meet / clip.fps:.1f} s; ZMP > 5 cm outside before: "

@@ -135,6 +135,7 @@ def body_mass_properties(config: HumanoidConfig = HumanoidConfig(), dtype=torch.
 
 def center_of_mass_w(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, masses: torch.Tensor, com_b: torch.Tensor) -> torch.Tensor:
     """(..., 3) the whole humanoid's centre of mass (m): body_pos_w (..., 24, 3), body_quat_w
-    (..., 24, 4) xyzw; masses (24,) and com_b (24, 3) from body_mass_properties."""
+    (..., 24, 4) xyzw; masses (24,) and com_b (24, 3) from body_mass_properties, or stacked per
+    humanoid ((H, 24), (H, 24, 3)) for poses (..., H, 24, ...) of humanoids of different sizes."""
     body_com_w = body_pos_w + quat_apply(body_quat_w, com_b.expand(*body_quat_w.shape[:-1], 3))
-    return (body_com_w * masses[:, None]).sum(-2) / masses.sum()
+    return (body_com_w * masses[..., None]).sum(-2) / masses.sum(-1)[..., None]

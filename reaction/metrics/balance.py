@@ -106,19 +106,28 @@ def smooth_in_time(values: np.ndarray, sigma_frames: float) -> np.ndarray:
     return windows @ kernel
 
 
+def zmp_outside_soles_m(
+    body_pos_w: np.ndarray, body_quat_w: np.ndarray, foot_contact: np.ndarray, fps: float,
+    config: HumanoidConfig = HumanoidConfig(), smooth_s: float = 0.1,
+) -> np.ndarray:
+    """(T,) distance (m) of one person's ZMP outside the soles on the ground at every frame (<= 0
+    inside, NaN with no foot on the ground): body_pos_w (T, 24, 3), body_quat_w (T, 24, 4),
+    foot_contact (T, 4) bool; the centre of mass smoothed over ``smooth_s`` (Gaussian sigma) first."""
+    masses, com_b = body_mass_properties(config, dtype=torch.float64)
+    pos, quat = torch.as_tensor(body_pos_w, dtype=torch.float64), torch.as_tensor(body_quat_w, dtype=torch.float64)
+    com = smooth_in_time(center_of_mass_w(pos, quat, masses, com_b).numpy(), smooth_s * fps)
+    return support_polygon_distance(zero_moment_point_xy(com, fps), sole_corners_xy(pos, quat, config), foot_contact)
+
+
 def balance_report(
     body_pos_w: np.ndarray, body_quat_w: np.ndarray, foot_contact: np.ndarray, fps: float,
     config: HumanoidConfig = HumanoidConfig(), smooth_s: float = 0.1,
 ) -> dict:
-    """How well a motion keeps its zero-moment point on its feet, for one person: body_pos_w
-    (T, 24, 3), body_quat_w (T, 24, 4), foot_contact (T, 4) bool. The centre of mass is smoothed
-    over ``smooth_s`` (Gaussian sigma) first. Returns the share of frames with a foot on the ground
-    whose ZMP lies more than 2 / 10 cm outside the support polygon, its median distance outside (m),
-    and the share of frames with no foot on the ground."""
-    masses, com_b = body_mass_properties(config, dtype=torch.float64)
-    pos, quat = torch.as_tensor(body_pos_w, dtype=torch.float64), torch.as_tensor(body_quat_w, dtype=torch.float64)
-    com = smooth_in_time(center_of_mass_w(pos, quat, masses, com_b).numpy(), smooth_s * fps)
-    outside = support_polygon_distance(zero_moment_point_xy(com, fps), sole_corners_xy(pos, quat, config), foot_contact)
+    """How well a motion keeps its zero-moment point on its feet, for one person (arguments as
+    ``zmp_outside_soles_m``). Returns the share of frames with a foot on the ground whose ZMP lies
+    more than 2 / 10 cm outside the support polygon, its median distance outside (m), and the
+    share of frames with no foot on the ground."""
+    outside = zmp_outside_soles_m(body_pos_w, body_quat_w, foot_contact, fps, config, smooth_s)
     standing = np.isfinite(outside)
     on_feet = outside[standing] if standing.any() else np.zeros(1)
     return {

@@ -36,9 +36,8 @@ import torch
 import tyro
 
 from reaction.humanoid import skeleton as sk
-from reaction.humanoid.geometry import body_mass_properties, collision_points_b, lowest_point_z
+from reaction.humanoid.geometry import body_mass_properties, center_of_mass_w, collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
-from reaction.math import quat_apply
 from reaction.metrics.balance import GRAVITY_M_S2
 from reaction.motion.clip import InteractionClip
 from reaction.sim.batched_rollout import SimulationRollout
@@ -280,9 +279,7 @@ class SamplingTracker:
     def _capture_point(self, body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, fps: float) -> torch.Tensor:
         """(..., T, H, 2) capture points (m) of body poses (..., T, H, 24, ...) at consecutive
         control steps, the centre-of-mass velocity by differences along T (one-sided at the ends)."""
-        masses, com_b = self._body_masses, self._body_com_b
-        body_com_w = body_pos_w + quat_apply(body_quat_w, com_b.expand_as(body_pos_w))
-        com = (body_com_w * masses[..., None]).sum(-2) / masses.sum(-1)[:, None]  # (..., T, H, 3)
+        com = center_of_mass_w(body_pos_w, body_quat_w, self._body_masses, self._body_com_b)  # (..., T, H, 3)
         velocity = torch.gradient(com, spacing=1.0 / fps, dim=-3)[0]
         omega = torch.sqrt(GRAVITY_M_S2 / com[..., 2:3].clamp(min=0.1))
         return com[..., :2] + velocity[..., :2] / omega
