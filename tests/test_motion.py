@@ -293,7 +293,8 @@ def test_grounding_turns_rolled_stance_feet_flat_and_keeps_the_rest_of_the_pose(
     angles[1, :, sk.DOF_NAMES.index("R_Ankle_y")] = 0.4  # ...with the foot pointed
     root_pos = torch.tensor([[0.0, 0.0, 0.95], [1.5, 0.0, 0.95]])[:, None].repeat(1, frames, 1)
     root_quat = torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(2, frames, 4)
-    clip = grounded_clip(root_pos, root_quat, angles, "rolled_feet", {}, "<test>")
+    # Without planting: SMPL's left leg is 2 mm shorter, which planting takes up at the hips and knees.
+    clip = grounded_clip(root_pos, root_quat, angles, "rolled_feet", {}, "<test>", planted_feet=False)
     body_quat = torch.from_numpy(clip.body_quat_w).double()
     up = quat_apply(body_quat, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(*body_quat.shape[:-1], 3))[..., 2]
     tilt_deg = torch.rad2deg(torch.acos(up.clamp(max=1.0)))  # (P, T, 24)
@@ -308,14 +309,55 @@ def test_grounding_turns_rolled_stance_feet_flat_and_keeps_the_rest_of_the_pose(
     points, radius = collision_points_b()
     unrolled_angles = angles.clone()
     unrolled_angles[..., [sk.DOF_NAMES.index("L_Ankle_x"), sk.DOF_NAMES.index("R_Ankle_y")]] = 0.0
-    unrolled = grounded_clip(root_pos, root_quat, unrolled_angles, "flat_feet", {}, "<test>", flat_feet=False)
+    unrolled = grounded_clip(root_pos, root_quat, unrolled_angles, "flat_feet", {}, "<test>", flat_feet=False, planted_feet=False)
     lowest, expected = (
         lowest_body_points_z(torch.from_numpy(c.body_pos_w[0]), torch.from_numpy(c.body_quat_w[0]), points, radius)[:, list(foot.values())]
         for c in (clip, unrolled)
     )  # fmt: skip
     assert torch.allclose(lowest, expected, atol=1e-5)
-    unflattened = grounded_clip(root_pos, root_quat, angles, "rolled_feet", {}, "<test>", flat_feet=False)
+    unflattened = grounded_clip(root_pos, root_quat, angles, "rolled_feet", {}, "<test>", flat_feet=False, planted_feet=False)
     assert np.allclose(unflattened.joint_angles, angles.numpy(), atol=1e-6)
+
+
+def test_grounding_plants_a_floating_stance_foot_and_leaves_a_swing_alone():
+    """One offset per person leaves a mocap stance foot floating or sunk (salsa: a centimetre or
+    two); grounding puts a slow foot near the floor on it by its hip and knee, the pelvis and the
+    foot's rotation kept, and leaves a foot that moves fast near the floor (a swing) at its height."""
+    from reaction.humanoid.geometry import collision_points_b, lowest_body_points_z
+    from reaction.motion.feet import PLANT_TOLERANCE_M
+    from reaction.motion.grounding import grounded_clip
+
+    frames = 12
+    angles = torch.zeros(2, frames, NUM_DOFS)
+    # A left leg bent at hip, knee and ankle so that its flat foot ends about 3 cm above the right one's.
+    bend = 0.28
+    for name, value in (("L_Hip_y", -bend), ("L_Knee_y", 2 * bend), ("L_Ankle_y", -bend)):
+        angles[..., sk.DOF_NAMES.index(name)] = value
+    root_pos = torch.tensor([[0.0, 0.0, 0.95], [0.0, 2.0, 0.95]])[:, None].repeat(1, frames, 1)
+    root_pos[1, :, 0] = torch.arange(frames) / 30.0  # the reactor glides at 1 m/s: its feet are swings
+    root_quat = torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(2, frames, 4)
+    points, radius = collision_points_b()
+    feet = [sk.body_index(name) for name in sk.FEET_BODY_NAMES]
+
+    def sole_heights(clip):  # (P, T, 2) lowest point of the left and right foot (ankle and toe boxes)
+        lowest = lowest_body_points_z(torch.from_numpy(clip.body_pos_w), torch.from_numpy(clip.body_quat_w), points, radius)
+        return lowest[..., feet].reshape(2, frames, 2, 2).amin(-1)
+
+    unplanted = grounded_clip(root_pos, root_quat, angles, "floating_foot", {}, "<test>", planted_feet=False)
+    before = sole_heights(unplanted)
+    assert (before[..., 0] - before[..., 1] > 0.02).all()  # the left foot floats above the right one
+    clip = grounded_clip(root_pos, root_quat, angles, "floating_foot", {}, "<test>")
+    after = sole_heights(clip)
+    assert after[0].abs().max() < PLANT_TOLERANCE_M + 1e-4  # the actor stands on both soles
+    assert torch.allclose(after[1], before[1], atol=1e-6)  # the gliding reactor's feet keep their heights
+    assert np.allclose(clip.root_pos_w, unplanted.root_pos_w, atol=1e-3)  # the pelvis stays (a mm of offset at most)
+    foot_quat_change = np.abs(np.abs((clip.body_quat_w[0, :, feet] * unplanted.body_quat_w[0, :, feet]).sum(-1)) - 1.0)
+    assert foot_quat_change.max() < 1e-6  # the feet keep their world rotation
+    legs = [i for i, name in enumerate(sk.DOF_NAMES) if name.startswith(("L_Hip", "L_Knee", "L_Ankle", "R_Hip", "R_Knee", "R_Ankle"))]
+    others = [i for i in range(NUM_DOFS) if i not in legs]
+    assert np.allclose(clip.joint_angles[..., others], unplanted.joint_angles[..., others], atol=1e-9)
+    left_knee = sk.DOF_NAMES.index("L_Knee_y")
+    assert (clip.joint_angles[0, :, left_knee] < unplanted.joint_angles[0, :, left_knee] - 0.05).all()  # the left knee straightens
 
 
 def test_builtin_interactions_are_kinematically_plausible():

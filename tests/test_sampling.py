@@ -178,6 +178,29 @@ def test_the_capture_point_runs_ahead_of_a_humanoid_moving_faster_than_its_refer
     np.testing.assert_allclose(lead[..., 1].numpy(), 0.0, atol=1e-9)
 
 
+def test_the_sole_corners_lie_on_the_ground_standing_and_rise_as_the_body_tilts(tracker):
+    """Standing flat, every sole corner of both feet is on the ground (the sole cost's reference);
+    one person turned toes-up by 10 deg about a line 1 m behind its rearmost body origin lifts each
+    corner by about 1 m * sin(10 deg) or more, and the other person's corners do not move."""
+    from reaction.math import quat_apply, quat_mul
+
+    clip = builtin_clips(["high_five"])[0]
+    pos = torch.from_numpy(clip.body_pos_w[:, 0]).double()  # (H, 24, 3), standing still
+    quat = torch.from_numpy(clip.body_quat_w[:, 0]).double()
+    flat = tracker._sole_corners_z(pos, quat)  # (H, 16)
+    np.testing.assert_allclose(flat.numpy(), 0.0, atol=0.01)
+    angle = np.radians(10.0)
+    turn = torch.tensor([0.0, -np.sin(angle / 2), 0.0, np.cos(angle / 2)], dtype=torch.float64)  # toes up
+    pivot = torch.tensor([pos[0, :, 0].min() - 1.0, 0.0, 0.0], dtype=torch.float64)
+    turned_pos = pos.clone()
+    turned_pos[0] = pivot + quat_apply(turn.expand(24, 4), pos[0] - pivot)
+    turned_quat = quat.clone()
+    turned_quat[0] = quat_mul(turn.expand(24, 4), quat[0])
+    turned = tracker._sole_corners_z(turned_pos, turned_quat)
+    np.testing.assert_allclose(turned[1].numpy(), flat[1].numpy(), atol=1e-12)  # the other person is unchanged
+    assert (turned[0] > flat[0] + 0.9 * np.sin(angle)).all()  # heels stick out a few cm behind the body origins
+
+
 def test_mujoco_rollout_contact_forces_are_the_paired_simulations():
     """Both backends sort contacts into the same per-body partner and ground forces (the demo
     datasets record them from either): arm in arm, the hands touch in the first step."""

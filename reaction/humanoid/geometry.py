@@ -52,6 +52,24 @@ def lowest_point_z(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, points_b
     return lowest_body_points_z(body_pos_w, body_quat_w, points_b, radius_b).amin(-1)
 
 
+def sole_corners_b(config: HumanoidConfig = HumanoidConfig(), dtype=torch.float32) -> torch.Tensor:
+    """(4, 4, 3) the bottom-face corners (m, body frame) of each foot box, skeleton.FEET_BODY_NAMES
+    order. The sole is the box's own bottom face, so that a foot on its side (a person lying down)
+    has no sole on the ground."""
+    points_b, _ = collision_points_b(config, dtype=torch.float64)
+    feet = [sk.BODY_NAMES.index(name) for name in sk.FEET_BODY_NAMES]
+    return torch.stack([box[box[:, 2] == box[:, 2].min()] for box in points_b[feet]]).to(dtype)
+
+
+def sole_corners_z(body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, corners_b: torch.Tensor) -> torch.Tensor:
+    """(..., 4, 4) heights (m) of the sole corners of the four foot boxes: body_pos_w (..., 24, 3),
+    body_quat_w (..., 24, 4), corners_b (..., 4, 4, 3) from sole_corners_b (broadcast over the
+    leading dimensions, e.g. one per humanoid)."""
+    feet = [sk.BODY_NAMES.index(name) for name in sk.FEET_BODY_NAMES]
+    quat = body_quat_w[..., feet, None, :].expand(*body_quat_w.shape[:-2], len(feet), corners_b.shape[-2], 4)
+    return body_pos_w[..., feet, None, 2] + quat_apply(quat, corners_b.to(body_pos_w.dtype).expand(*quat.shape[:-1], 3))[..., 2]
+
+
 def collision_capsules_b(config: HumanoidConfig = HumanoidConfig(), dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
     """Each body's geometry as one capsule: (24, 2, 3) segment ends in the body frame (m), (24,) radii (m).
 

@@ -16,7 +16,13 @@ from reaction.humanoid.geometry import collision_points_b, lowest_point_z
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.humanoid.mjcf import HumanoidConfig
 from reaction.motion.clip import CANONICAL_FPS, InteractionClip
-from reaction.motion.feet import flat_feet_joint_angles, flat_feet_share
+from reaction.motion.feet import (
+    PLANT_PASSES,
+    flat_feet_joint_angles,
+    flat_feet_share,
+    planted_feet_joint_angles,
+    planted_feet_lift,
+)
 
 GROUND_PERCENTILE = 25.0
 """Percentile of a person's per-frame lowest geometry point that is put at z = 0: low enough that
@@ -46,10 +52,12 @@ def grounded_clip(
     fps: float = CANONICAL_FPS,
     humanoid: HumanoidConfig = HumanoidConfig(),
     flat_feet: bool = True,
+    planted_feet: bool = True,
 ) -> InteractionClip:
     """A clip from root poses and angles (P, T, ...), each person lifted or lowered onto the ground;
     with ``flat_feet``, feet near the ground are turned flat onto it (``reaction.motion.feet``)
-    and the person is put on the ground again."""
+    and the person is put on the ground again; with ``planted_feet`` too, each stance foot is then
+    lifted or lowered onto the ground by its leg, frame by frame."""
     root_pos_w = torch.as_tensor(root_pos_w).detach().cpu().double().clone()
     root_quat_w = torch.as_tensor(root_quat_w).detach().cpu().double()
     joint_angles = torch.as_tensor(joint_angles).detach().cpu().double()
@@ -60,6 +68,13 @@ def grounded_clip(
         body_pos_w, body_quat_w = kinematics.forward(root_pos_w, root_quat_w, joint_angles)
         share = flat_feet_share(body_pos_w, body_quat_w, fps, humanoid)
         joint_angles = flat_feet_joint_angles(body_quat_w, joint_angles, share)
+        body_pos_w, body_quat_w = kinematics.forward(root_pos_w, root_quat_w, joint_angles)
+        root_pos_w[..., 2] -= ground_offsets(body_pos_w, body_quat_w, humanoid)[:, None]
+    if planted_feet:
+        for _ in range(PLANT_PASSES):
+            body_pos_w, body_quat_w = kinematics.forward(root_pos_w, root_quat_w, joint_angles)
+            lift = planted_feet_lift(body_pos_w, body_quat_w, fps, humanoid)
+            joint_angles = planted_feet_joint_angles(body_pos_w, body_quat_w, joint_angles, lift)
         body_pos_w, body_quat_w = kinematics.forward(root_pos_w, root_quat_w, joint_angles)
         root_pos_w[..., 2] -= ground_offsets(body_pos_w, body_quat_w, humanoid)[:, None]
     return InteractionClip.from_joint_angles(

@@ -36,7 +36,14 @@ import torch
 import tyro
 
 from reaction.humanoid import skeleton as sk
-from reaction.humanoid.geometry import body_mass_properties, center_of_mass_w, collision_points_b, lowest_point_z
+from reaction.humanoid.geometry import (
+    body_mass_properties,
+    center_of_mass_w,
+    collision_points_b,
+    lowest_point_z,
+    sole_corners_b,
+    sole_corners_z,
+)
 from reaction.humanoid.kinematics import HumanoidKinematics
 from reaction.metrics.balance import GRAVITY_M_S2
 from reaction.motion.clip import InteractionClip
@@ -112,6 +119,11 @@ class SamplingTrackerConfig:
     humanoid would have to step to stop; Pratt et al. 2006): it tells a humanoid falling over its
     stance foot from one merely off its path before its positions do. Off: on the salsa 4-s test it
     kept partners up 2.82 s at 10 and 2.65 s at 50 against 2.86 s without (seeds 0 and 1)"""
+    sole_weight: float = 0.0
+    """per m^2 of the mean squared height error of the foot boxes' sole corners (ankle and toe,
+    four each): a foot standing on its heel, toes 3 cm up where the reference stands flat, costs
+    next to nothing in body positions and rotations (24 bodies share them) but leaves a support
+    polygon of one edge (salsa 60_02's lead, 0.7-1.4 s in: toes 3-10 cm up, on one heel, fallen at 1.45 s)"""
     backtrack_windows: int = 0
     """on a failure (every kept state has a partner farther than ``failure_distance_m`` from its
     reference), the search goes back this many windows and searches again with new draws, as
@@ -197,6 +209,7 @@ class SamplingTracker:
         mass_properties = [body_mass_properties(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         self._body_masses = torch.stack([m for m, _ in mass_properties])  # (H, 24) kg
         self._body_com_b = torch.stack([c for _, c in mass_properties])  # (H, 24, 3) m
+        self._sole_corners_b = torch.stack([sole_corners_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)])  # (H, 4, 4, 3)
         self._noise_std_rad = np.full(sk.NUM_DOFS, config.noise_rad)  # (D,)
         for body in LEG_AND_TRUNK_BODIES:
             self._noise_std_rad[sk.dof_slice(body)] = config.leg_and_trunk_noise_rad
@@ -261,6 +274,9 @@ class SamplingTracker:
         root_height_error = (body_pos[..., 0, 2] - ref_pos[..., 0, 2]) ** 2
         velocity_error = ((joint_vel - ref_joint_vel) ** 2).mean(-1)
         effort = torch.from_numpy(offsets**2).mean(-1)
+        sole_error = torch.zeros_like(effort)
+        if cfg.sole_weight > 0:
+            sole_error = ((self._sole_corners_z(body_pos, body_quat) - self._sole_corners_z(ref_pos, ref_quat)) ** 2).mean(-1)
         capture_point_error = torch.zeros_like(effort)
         if cfg.capture_point_weight > 0 and len(frames) >= 2:
             capture_point_error = ((self._capture_point(body_pos, body_quat, clip.fps) - self._capture_point(ref_pos, ref_quat, clip.fps)) ** 2).sum(-1)
@@ -273,8 +289,13 @@ class SamplingTracker:
             + cfg.joint_velocity_weight * velocity_error
             + cfg.effort_weight * effort
             + cfg.capture_point_weight * capture_point_error
+            + cfg.sole_weight * sole_error
         )
         return cost.numpy()
+
+    def _sole_corners_z(self, body_pos_w: torch.Tensor, body_quat_w: torch.Tensor) -> torch.Tensor:
+        """(..., H, 16) heights (m) of the bottom corners of the four foot boxes of body poses (..., H, 24, ...)."""
+        return sole_corners_z(body_pos_w, body_quat_w, self._sole_corners_b).flatten(-2)
 
     def _capture_point(self, body_pos_w: torch.Tensor, body_quat_w: torch.Tensor, fps: float) -> torch.Tensor:
         """(..., T, H, 2) capture points (m) of body poses (..., T, H, 24, ...) at consecutive
