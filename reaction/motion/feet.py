@@ -47,7 +47,8 @@ BLEND_SMOOTH_S = 0.05
 """Gaussian sigma (s) on the share in time, so that the hinges change smoothly"""
 PLANT_BELOW_M = 0.04
 """a leg whose lowest sole corner (ankle or toe box) lies within this of the ground, either way, is
-put on it entirely; mocap stance feet sink or float 1-2 cm (salsa), a swing foot clears 5 cm and more"""
+put on it entirely: mocap stance feet sink or float 1-2 cm (salsa); a swing that glides as low is
+told apart by its speed"""
 PLANT_TOLERANCE_M = 0.003
 """a sole this close to the ground is left where it is (and one farther is moved to this distance):
 contacts give a few mm anyway, and it keeps standing poses, such as the rest pose with SMPL's left
@@ -58,7 +59,7 @@ PLANT_SLOWER_THAN_M_S = 0.35
 """a foot (ankle origin) slower than this horizontally may be planted entirely (the contact speed
 of ``reaction.motion.clip``); one faster than twice this is a swing and keeps its height"""
 PLANT_PASSES = 3
-"""IK passes: the knee's hinge ranges can stop a pass short; three leave under 1 mm on salsa"""
+"""IK passes: a hinge range or an ankle out of reach can stop one short, and the next starts from there"""
 
 
 def flat_feet_share(
@@ -101,8 +102,8 @@ def planted_feet_lift(
 ) -> torch.Tensor:
     """(..., T, 2) how far (m) to raise the left and right ankle so that a stance foot's lowest sole
     corner lies on z = 0 (within ``PLANT_TOLERANCE_M``), of bodies (..., T, 24, 3|4) standing on
-    the ground (negative: lower it).
-    The share of the full lift falls off with the sole's height and the foot's speed, smoothed in time."""
+    the ground (negative: lower it). The share of the full lift falls off with the sole's height,
+    its tilt and the ankle's speed, smoothed in time."""
     corner_z = sole_corners_z(body_pos_w.double(), body_quat_w.double(), sole_corners_b(humanoid, dtype=torch.float64))  # (..., T, 4 bodies, 4 corners)
     lowest = corner_z.amin(-1).reshape(*corner_z.shape[:-2], 2, 2).amin(-1)  # (..., T, 2 legs)
     near = ((PLANT_FREE_ABOVE_M - lowest.abs()) / (PLANT_FREE_ABOVE_M - PLANT_BELOW_M)).clamp(0.0, 1.0)
