@@ -123,7 +123,9 @@ class SamplingTrackerConfig:
     """per m^2 of the mean squared height error of the foot boxes' sole corners (ankle and toe,
     four each): a foot standing on its heel, toes 3 cm up where the reference stands flat, costs
     next to nothing in body positions and rotations (24 bodies share them) but leaves a support
-    polygon of one edge (salsa 60_02's lead, 0.7-1.4 s in: toes 3-10 cm up, on one heel, fallen at 1.45 s)"""
+    polygon of one edge (salsa 60_02's lead, 0.7-1.4 s in: toes 3-9 cm up, on one heel, fallen at 1.45 s).
+    Off: on the salsa 4-s test it kept partners up 2.94 s at 100 and 2.86 s at 300 against 3.02 s
+    without (seed 0, the first planted-feet conversion)"""
     backtrack_windows: int = 0
     """on a failure (every kept state has a partner farther than ``failure_distance_m`` from its
     reference), the search goes back this many windows and searches again with new draws, as
