@@ -48,6 +48,12 @@ class DemoScaleArgs:
     """steps of the bare-simulation measurement"""
     seed: int = 0
     json: Path | None = None
+    profile: Path | None = None
+    """also write the Torch profiler's table (CUDA and CPU time per kernel and operation) over 20
+    control steps of the job, after ``profile_after_steps``: how the step's time splits between the
+    solver's kernels and the tracker's Torch work"""
+    profile_after_steps: int = 1500
+    """control steps (of all chunks) before the profiled ones: mid-job, worlds in motion"""
 
 
 def synthetic_clips(count: int, min_s: float, max_s: float, seed: int = 0) -> list:
@@ -118,6 +124,24 @@ def _bare_rate(args: DemoScaleArgs, clips: list) -> float:
     return args.num_worlds * args.bare_steps / (time.perf_counter() - start)
 
 
+def _profiler(args: DemoScaleArgs, device: torch.device):
+    """A started Torch profiler that records 20 steps after ``args.profile_after_steps`` and writes
+    its tables to ``args.profile`` as soon as they are done (a run cut off later keeps them)."""
+    from torch.profiler import ProfilerActivity, profile, schedule
+
+    on_gpu = device.type == "cuda"
+    sort_keys = ["self_cuda_time_total", "self_cpu_time_total"] if on_gpu else ["self_cpu_time_total"]
+
+    def write(prof) -> None:
+        averages = prof.key_averages()
+        atomic_write_text(args.profile, "\n\n".join(averages.table(sort_by=key, row_limit=50) for key in sort_keys) + "\n")
+
+    profiler = profile(activities=[ProfilerActivity.CPU, ProfilerActivity.CUDA] if on_gpu else [ProfilerActivity.CPU],
+                       schedule=schedule(wait=args.profile_after_steps, warmup=2, active=20, repeat=1), on_trace_ready=write)  # fmt: skip
+    profiler.start()
+    return profiler
+
+
 def run(args: DemoScaleArgs) -> dict:
     import shutil
 
@@ -132,7 +156,7 @@ def run(args: DemoScaleArgs) -> dict:
     config = DemoJobConfig(attempts=args.attempts, seed=args.seed, shard_steps=args.shard_steps, **({"threshold_m": 1e9} if args.keep_all else {}))
     shutil.rmtree(args.out, ignore_errors=True)
     result = {"date": date.today().isoformat(), "card": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
-              "command": "python -m benchmarks.demo_scale " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in dataclasses.asdict(args).items() if k != "json"),
+              "command": "python -m benchmarks.demo_scale " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in dataclasses.asdict(args).items() if k not in ("json", "profile", "profile_after_steps")),
               "clips": args.clips, "attempts": args.attempts, "num_worlds": args.num_worlds, "clip_seconds": [args.min_s, args.max_s],
               "hours_of_clips": sum(c.duration_s for c in clips) / 3600, "pair_steps": pair_steps, "keep_all": args.keep_all,
               "synthetic_clip_build_s": clip_s, "target_s": 600, "finished": False}  # fmt: skip
@@ -164,8 +188,11 @@ def run(args: DemoScaleArgs) -> dict:
             report()
             print(f"{done['attempts']}/{attempts_total} attempts, {result['job_s']:.0f} s, {result['job_pair_steps_per_s']:.0f} pair steps/s", flush=True)
 
+    profiler = _profiler(args, device) if args.profile is not None else None
     generate_demos_rl(clips, args.out, config, args.tracker, device=args.device, num_worlds=args.num_worlds, action_noise=1.0, progress=progress,
-                      timings=timings)
+                      timings=timings, on_step=None if profiler is None else profiler.step)  # fmt: skip
+    if profiler is not None:
+        profiler.stop()
     report(final=True)
     print(json.dumps(result, indent=2))
     return result

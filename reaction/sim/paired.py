@@ -506,7 +506,9 @@ class PairedSimulation:
 
         warp_world_mask = wp.to_torch(self._world_mask)
         warp_world_mask[: self.num_worlds] = world_mask
-        warp_world_mask[self.num_worlds] = False
+        # fill_, not an item assignment: assigning a Python scalar to one element copies a host
+        # tensor to the device, a stream sync that a CUDA graph capture refuses.
+        warp_world_mask[self.num_worlds :].fill_(False)
         wp.to_torch(self._humanoid_mask).view(self.num_worlds, HUMANOIDS_PER_WORLD).copy_(world_mask[:, None].expand(-1, HUMANOIDS_PER_WORLD))
         with self._warp_scope(), wp.ScopedDevice(self.device):
             # Clear MuJoCo's warm start and applied forces of these worlds so the reset is exact.

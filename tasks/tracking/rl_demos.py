@@ -54,12 +54,14 @@ def generate_demos_rl(
     world_size: int = 1,
     staggered_starts: bool = False,
     timings: dict[str, float] | None = None,
+    on_step: Callable[[], None] | None = None,
 ) -> DemoWriter:
     """Track every (clip, attempt) not yet in ``out`` with the RL tracker and write what it keeps
     (arguments as ``generate_demos``; ``stop_after_chunks`` ends early as a kill would). ``timings``,
     if given, accumulates where the wall time went (seconds): setup_s (tracker, environment),
     simulate_s (the chunks' steps on the device), to_host_s (their arrays copied to the host) and
-    writer_wait_s (waiting for the writer thread to finish the previous chunk)."""
+    writer_wait_s (waiting for the writer thread to finish the previous chunk). ``on_step``, if
+    given, is called after every control step of every chunk (a profiler's step, say)."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
         raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
@@ -113,7 +115,7 @@ def generate_demos_rl(
                 break
             chunk_starts = [starts[c][a] for c, a in chunk]
             recorded = _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, config.threshold_m,
-                                  config.seed * 1_000_003 + chunk_index, timings)  # fmt: skip
+                                  config.seed * 1_000_003 + chunk_index, timings, on_step)  # fmt: skip
             wait_start = time.perf_counter()
             if pending is not None:
                 pending.result()  # raises what the writer raised
@@ -140,7 +142,7 @@ STOP_CHECK_STEPS = 15
 
 
 @torch.inference_mode()
-def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, threshold_m, seed, timings) -> dict[str, np.ndarray]:
+def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, threshold_m, seed, timings, on_step=None) -> dict[str, np.ndarray]:
     """Arrays (T, W, ...) of one chunk's batched rollout; states before each step, the PD targets
     applied at it, the contact forces during it, and the per-frame distance to the reference
     (T + 1, W, 2). T is the longest attempt's steps, or fewer once every world has left the
@@ -173,6 +175,8 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, act
         error = (sim.body_pos_w - env.reference(0).body_pos_w)[:, :, SUCCESS_BODIES].norm(dim=-1).mean(-1)
         distance.append(error)
         left_reference |= (error >= threshold_m).any(-1)
+        if on_step is not None:
+            on_step()
         if (step + 1) % STOP_CHECK_STEPS == 0 and bool((left_reference | (step + 2 >= frames_left)).all()):
             break
     if device.type == "cuda":
