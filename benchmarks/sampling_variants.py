@@ -7,7 +7,8 @@ Every variant tracks the first ``--seconds`` of every clip with the sampling tra
 library and reports the seconds each partner stays within 0.5 m of its reference (the success
 criterion of ``eval tracker``, ``reaction.metrics.tracking``), their mean, and the wall time. A
 variant is NAME=OVERRIDES, the overrides space-separated KEY=VALUE pairs of
-``SamplingTrackerConfig`` fields, or ``physics_hz`` of the simulation; ``default=`` runs the defaults.
+``SamplingTrackerConfig`` fields, ``physics_hz`` of the simulation or ``friction`` (both humanoids and
+the ground); ``default=`` runs the defaults.
 Every clip is tracked once per ``--seeds`` seed (the search's perturbations). With ``--alone`` each
 partner is tracked on its own: the other is replaced by a still copy of the tracked one's first
 frame 20 m away, so the search's whole choice is on one partner (is sharing it what makes them fall?).
@@ -30,7 +31,7 @@ import numpy as np
 
 from reaction.io.files import atomic_write_text
 
-SIM_KEYS = ("physics_hz",)
+SIM_KEYS = ("physics_hz", "friction")
 
 
 @dataclass
@@ -41,7 +42,7 @@ class SamplingVariantsArgs:
     seconds: float = 4.0
     """the length of each clip that is tracked, from its first frame"""
     variant: tuple[str, ...] = field(default_factory=lambda: ("default=",))
-    """NAME=KEY=VALUE KEY=VALUE ...: overrides of SamplingTrackerConfig fields (or physics_hz)"""
+    """NAME=KEY=VALUE KEY=VALUE ...: overrides of SamplingTrackerConfig fields (or physics_hz, friction)"""
     samples: int = 128
     """rollouts per window where a variant does not set ``samples`` (the README's sampling numbers use 128)"""
     seeds: tuple[int, ...] = (0,)
@@ -56,6 +57,7 @@ class SamplingVariantsArgs:
 
 def parse_variant(text: str) -> tuple[str, dict, dict]:
     """(name, tracker overrides, simulation overrides) of ``NAME=KEY=VALUE KEY=VALUE``."""
+    from reaction.humanoid.mjcf import HumanoidConfig
     from reaction.sim.paired import SimConfig
     from tasks.tracking.sampling import SamplingTrackerConfig
 
@@ -64,6 +66,7 @@ def parse_variant(text: str) -> tuple[str, dict, dict]:
         raise ValueError(f"a variant is NAME=OVERRIDES (OVERRIDES may be empty), got {text!r}")
     tracker_defaults = {f.name: f.default for f in dataclasses.fields(SamplingTrackerConfig)}
     sim_defaults = {f.name: f.default for f in dataclasses.fields(SimConfig) if f.name in SIM_KEYS}
+    sim_defaults["friction"] = HumanoidConfig().friction
     tracker, sim = {}, {}
     for pair in overrides.split():
         key, sep, value = pair.partition("=")
@@ -74,6 +77,19 @@ def parse_variant(text: str) -> tuple[str, dict, dict]:
             raise ValueError(f"variant {name!r}: {key!r} is neither a SamplingTrackerConfig field nor one of {SIM_KEYS}")
         target[key] = type(defaults[key])(value)
     return name, tracker, sim
+
+
+def simulation_config(overrides: dict):
+    """The one-world MuJoCo C simulation of a variant; ``friction`` sets both humanoids' geoms and
+    the ground (``HumanoidConfig.friction``), the other keys are SimConfig fields."""
+    from reaction.humanoid.mjcf import HumanoidConfig
+    from reaction.sim.paired import SimConfig
+
+    overrides = dict(overrides)
+    if "friction" in overrides:
+        humanoid = HumanoidConfig(friction=overrides.pop("friction"))
+        overrides.update(actor=humanoid, reactor=humanoid)
+    return SimConfig(num_worlds=1, cpu_solver="mujoco", **overrides)
 
 
 def alone_clip(clip, person: int):
@@ -93,7 +109,6 @@ CLIP_ARRAYS = ("root_pos_w", "root_quat_w", "joint_angles", "body_pos_w", "body_
 
 def run(args: SamplingVariantsArgs) -> dict:
     from reaction.motion.clip import InteractionClip
-    from reaction.sim.paired import SimConfig
     from tasks.tracking.evaluation import score_rollouts, trim_clip
     from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
 
@@ -119,7 +134,7 @@ def run(args: SamplingVariantsArgs) -> dict:
     }
     for name, tracker_overrides, sim_overrides in variants:
         config = SamplingTrackerConfig(**{"samples": args.samples, **tracker_overrides})
-        sim = SimConfig(num_worlds=1, cpu_solver="mujoco", **sim_overrides)
+        sim = simulation_config(sim_overrides)
         tracker = SamplingTracker(config, sim=sim, threads=args.threads)
         rows = []
         try:
