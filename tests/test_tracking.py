@@ -12,7 +12,7 @@ import torch
 
 from reaction.humanoid import NUM_BODIES, NUM_DOFS
 from reaction.humanoid.skeleton import dof_slice
-from reaction.math import quat_from_axis_angle
+from reaction.math import device_indices, quat_from_axis_angle
 from reaction.motion import MotionDataError
 from reaction.motion.library import MotionLibrary
 from reaction.motion.procedural import builtin_clips
@@ -89,6 +89,16 @@ def test_termination_fires_past_the_threshold_but_ignores_the_feet():
     feet_only = pos.clone()
     feet_only[0, [3, 4, 7, 8], 0] += 1.0  # ankles and toes are excepted
     assert not terms.far_from_reference(pos, feet_only, 0.5).item()
+
+
+def test_device_indices_are_made_once_and_serve_autograd_after_inference_mode():
+    with torch.inference_mode():
+        first = device_indices((0, 2, 5), torch.device("cpu"))  # as a rollout would first make it
+    assert device_indices((0, 2, 5), torch.device("cpu")) is first
+    assert first.tolist() == [0, 2, 5] and not first.is_inference()
+    values = torch.arange(8.0, requires_grad=True)
+    values[first].sum().backward()  # indexing saves the index for backward
+    assert values.grad.tolist() == [1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
 
 
 # ------------------------------------------------------------------------------------------------

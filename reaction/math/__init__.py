@@ -1,3 +1,4 @@
 """Rotation and frame utilities in the project's convention (z-up, quaternions x, y, z, w)."""
 
+from reaction.math.indexing import device_indices  # noqa: F401
 from reaction.math.rotations import *  # noqa: F401,F403

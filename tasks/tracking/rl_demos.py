@@ -28,6 +28,7 @@ import torch
 
 from reaction.demos import DemoItem, DemoWriter
 from reaction.demos.dataset import CONTACT_ARRAYS, FORCE_LIMIT_N, RANK_FOLDER, REFERENCE_FRAME, STEP_ARRAYS
+from reaction.math import device_indices
 from reaction.metrics.tracking import SUCCESS_BODIES
 from reaction.motion.clip import InteractionClip
 from tasks.tracking.demos import DemoJobConfig, kept_window
@@ -160,6 +161,7 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, act
     buffers = {name: [] for name in RECORDED}
     distance = [torch.zeros(worlds, 2, device=device)]
     left_reference = torch.zeros(worlds, dtype=torch.bool, device=device)
+    success_bodies = device_indices(tuple(SUCCESS_BODIES), device)
     for step in range(steps):  # over time
         state = {"root_pos_w": sim.root_pos_w, "root_quat_w": sim.root_quat_w, "root_lin_vel_w": sim.body_lin_vel_w[:, :, 0],
                  "root_ang_vel_w": sim.body_ang_vel_w[:, :, 0], "joint_angles": sim.joint_angles, "joint_velocities": sim.joint_velocities}  # fmt: skip
@@ -172,7 +174,7 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, act
         # Forces are kept on the device in their stored precision (a chunk holds T x W of them).
         for name in CONTACT_ARRAYS:
             buffers[name].append(getattr(sim, name).clamp(-FORCE_LIMIT_N, FORCE_LIMIT_N).half())
-        error = (sim.body_pos_w - env.reference(0).body_pos_w)[:, :, SUCCESS_BODIES].norm(dim=-1).mean(-1)
+        error = (sim.body_pos_w - env.reference(0).body_pos_w)[:, :, success_bodies].norm(dim=-1).mean(-1)
         distance.append(error)
         left_reference |= (error >= threshold_m).any(-1)
         if on_step is not None:

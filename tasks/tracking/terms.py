@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 
 from reaction.humanoid import skeleton as sk
-from reaction.math import heading_quat_inverse, quat_apply, quat_conjugate, quat_mul, quat_to_tan_norm
+from reaction.math import device_indices, heading_quat_inverse, quat_apply, quat_conjugate, quat_mul, quat_to_tan_norm
 
 SELF_OBS_DIM = 1 + (sk.NUM_BODIES - 1) * 3 + sk.NUM_BODIES * (6 + 3 + 3)  # 358
 GOAL_OBS_DIM = sk.NUM_BODIES * (3 + 6 + 3 + 3 + 3 + 6)  # 576
@@ -119,5 +119,5 @@ TERMINATION_BODIES = tuple(b for b, n in enumerate(sk.BODY_NAMES) if n not in sk
 
 def far_from_reference(body_pos_w, ref_body_pos_w, threshold_m: float) -> torch.Tensor:
     """True where any body (ankles and toes excepted) is more than ``threshold_m`` from its reference."""
-    distance = (body_pos_w - ref_body_pos_w)[..., list(TERMINATION_BODIES), :].norm(dim=-1)
+    distance = (body_pos_w - ref_body_pos_w)[..., device_indices(TERMINATION_BODIES, body_pos_w.device), :].norm(dim=-1)
     return (distance > threshold_m).any(-1)
