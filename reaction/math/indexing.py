@@ -14,7 +14,8 @@ import torch
 
 @functools.cache
 def device_indices(indices: tuple[int, ...], device: torch.device | str) -> torch.Tensor:
-    """(len(indices),) int64 tensor of ``indices`` on ``device``, the same tensor on every call.
-    Made outside inference mode, so that autograd may save it (an index saved for backward)."""
+    """(len(indices),) int64 tensor of ``indices`` on ``device``, the same tensor on every call, so
+    never write into it. Made outside inference mode, so that autograd may save it (indexing saves
+    its index for backward)."""
     with torch.inference_mode(False):
         return torch.tensor(indices, dtype=torch.long, device=device)
