@@ -199,11 +199,15 @@ def test_generated_demos_replay_exactly_and_a_killed_job_resumes_to_the_same_sha
     assert np.allclose(replayed.joint_angles, arrays["joint_angles"][1:], atol=1e-5)
     assert np.allclose(replayed.root_pos_w, arrays["root_pos_w"][1:], atol=1e-5)
     tracker.close()
-    # Killed after 1 and after 3 attempts, then rerun: the same shards.
+    # Killed after 1 and after 3 attempts, then rerun: the same shards. So are those of attempts
+    # searched three at a time (finishing out of order), killed or not.
     for kill in (1, 3):
         _generate(tmp_path / f"killed{kill}", short_clips, stop_after_attempts=kill)
         _generate(tmp_path / f"killed{kill}", short_clips)
         assert _checksums(tmp_path / f"killed{kill}") == _checksums(tmp_path / "whole")
+    _generate(tmp_path / "batched", short_clips, clips_at_once=3, stop_after_attempts=1)
+    _generate(tmp_path / "batched", short_clips, clips_at_once=3)
+    assert _checksums(tmp_path / "batched") == _checksums(tmp_path / "whole")
     # Kept windows never include a frame past the threshold, and end before the failure.
     config = DemoJobConfig(threshold_m=0.5, min_window_s=1.0, margin_s=0.5)
     distance = np.zeros((100, 2))

@@ -234,7 +234,7 @@ def test_the_batched_simulation_engine_follows_mujoco_and_its_search_replays_exa
     clip = _first_frames(builtin_clips(["wave_and_wave_back"])[0], 10)
     config, sim = SamplingTrackerConfig(samples=8, elites=2), SimConfig(num_worlds=1, cpu_solver="mujoco", solver=SolverConfig(iterations=10))
     on_mujoco = SamplingTracker(config, sim=sim, threads=1)
-    batched = SamplingTracker(config, sim=sim, engine="simulation")
+    batched = SamplingTracker(config, sim=sim, engine="simulation", clips_at_once=2)
     reference = np.moveaxis(clip.joint_angles, 0, 1)[None, 1:].astype(np.float64)
     try:
         ends = []
@@ -250,10 +250,37 @@ def test_the_batched_simulation_engine_follows_mujoco_and_its_search_replays_exa
         _, replay, _ = batched.engine.advance(batched.first_state(clip), result.pd_targets[None])
         assert np.array_equal(replay[0], result.physics[1:])
         assert abs(result.cost.sum() - on_mujoco.track(clip).cost.sum()) < 0.1 * result.cost.sum()
+        # Two clips in one batch of worlds: each gets what it gets alone.
+        shorter = _first_frames(clip, 7)
+        together = dict(batched.track_many([(clip, None), (shorter, 1)]))
+        assert np.array_equal(together[0].pd_targets, result.pd_targets)
+        assert np.array_equal(together[1].pd_targets, batched.track(shorter, seed=1).pd_targets)
     finally:
         on_mujoco.close()
     with pytest.raises(ValueError, match="runs on the CPU"):
         SamplingTracker(config, device="cuda", engine="mujoco")
+
+
+def test_searches_batched_together_give_what_each_gives_alone(tracker):
+    """Clips of different lengths, seeds and a backtracking search, stepped in one batch per window."""
+    from tasks.tracking.sampling import SamplingTracker
+
+    attempts = [(_first_frames(builtin_clips(["high_five"])[0], 23), None), (_first_frames(builtin_clips(["wave_and_wave_back"])[0], 14), 5)]
+    config = dataclasses.replace(tracker.config, samples=16, backtrack_windows=2, failure_distance_m=0.05)
+    batched = SamplingTracker(config, threads=2, clips_at_once=2)
+    try:
+        alone = [batched.track(clip, seed=seed) for clip, seed in attempts]
+        progress = []
+        together = dict(batched.track_many(attempts, progress=progress.append))
+    finally:
+        batched.close()
+    assert alone[0].backtracks > 0 and sum(progress) == 22 + 13
+    for index, result in enumerate(alone):
+        for name in ("pd_targets", "physics", "joint_torque", "cost"):
+            assert np.array_equal(getattr(together[index], name), getattr(result, name)), (index, name)
+        assert np.array_equal(together[index].contact_forces.ground_force_w, result.contact_forces.ground_force_w)
+    with pytest.raises(ValueError, match="at least 2 frames"):
+        next(tracker.track_many([(_first_frames(attempts[0][0], 1), None)]))
 
 
 def test_a_seed_reproduces_the_search(tracker):
@@ -286,6 +313,7 @@ def test_track_command_writes_rollouts_that_eval_scores_and_resumes(tmp_path):
     assert extras["pd_targets"].shape == (2, 11, NUM_DOFS) and InteractionClip.load(rollout).num_frames == 12
     report = json.loads((out / "track_report.json").read_text())
     assert report["clips"]["wave_and_wave_back@seed0"]["success"]
+    assert report["last_run"]["clips"] == 1 and report["last_run"]["clips_per_minute"] > 0
     assert main(["eval", "tracker", "--rollouts", str(out), "--motions", str(tmp_path / "clips"), "--out", str(tmp_path / "eval.json")]) == 0
     assert json.loads((tmp_path / "eval.json").read_text())["success_rate"] == 1.0
 

@@ -12,7 +12,7 @@ import tyro
 
 from reaction.demos import DemoDataError, DemoDataset
 from tasks.tracking.demos import DemoJobConfig
-from tasks.tracking.sampling import SamplingTrackerConfig
+from tasks.tracking.sampling import SamplingTrackerConfig, default_clips_at_once
 from tools import checks
 
 
@@ -42,6 +42,9 @@ class DemosGenerateArgs:
     """the sampling tracker's rollouts per 0.1 s window"""
     threads: int | None = None
     """CPU threads for the rollouts; None: all cores"""
+    clips_at_once: int | None = None
+    """the sampling tracker's attempts searched together, one batch of rollouts per window; None:
+    1 on the CPU, enough for 4096 worlds (samples x attempts) elsewhere"""
     rank: int | None = None
     """this process's part of a job split over --world-size processes (default: torchrun's RANK, else 0)"""
     world_size: int | None = None
@@ -61,6 +64,7 @@ class DemosGenerateArgs:
             raise ValueError("--staggered-starts is for an RL tracker checkpoint (--tracker tracker.pt); the sampling tracker starts every attempt at frame 0")
         checks.usable_device("--device", self.device)
         checks.at_least("--threads", self.threads, 1)
+        checks.at_least("--clips-at-once", self.clips_at_once, 1)
         self.job.check()
         rank, world_size = self.partition()
         if world_size < 1 or not 0 <= rank < world_size:
@@ -99,7 +103,7 @@ def run_demos_generate(args: DemosGenerateArgs) -> int:
         rank, world_size = args.partition()
         if args.tracker == "sampling":
             writer = generate_demos(clips, args.out, args.job, sampling, threads=args.threads, progress=progress, rank=rank, world_size=world_size,
-                                    device=args.device)  # fmt: skip
+                                    device=args.device, clips_at_once=args.clips_at_once or default_clips_at_once(args.device, args.samples))  # fmt: skip
         else:
             from tasks.tracking.rl_demos import generate_demos_rl
 

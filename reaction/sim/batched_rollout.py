@@ -77,12 +77,25 @@ class SimulationRollout:
         physics = torch.cat([joint_q.reshape(-1), joint_qd.reshape(-1)]).float().double().numpy()
         return WorldState(physics[None], np.zeros((1, H * DOFS_PER_HUMANOID)))
 
+    def pose(self, physics: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Root positions (..., H, 3), root quaternions (..., H, 4), hinge angles and hinge rates
+        (..., H, 69) of states (..., nstate) as views, on the states' device: what scoring a
+        rollout where it ran needs (``rollout(..., on_device=True)``)."""
+        joint_q, joint_qd = self._split(physics)
+        return joint_q[..., 0:3], joint_q[..., 3:7], joint_q[..., 7:], joint_qd[..., 6:]
+
+    def _split(self, physics):
+        """Joint coordinates (..., H, 76) and rates (..., H, 75) of states (..., nstate), numpy or Torch."""
+        lead = physics.shape[:-1]
+        H = HUMANOIDS_PER_WORLD
+        return (physics[..., : self._coords].reshape(*lead, H, COORDS_PER_HUMANOID),
+                physics[..., self._coords :].reshape(*lead, H, DOFS_PER_HUMANOID))  # fmt: skip
+
     def coordinates(self, physics: np.ndarray) -> HumanoidCoordinates:
         """Project-convention coordinates of states (..., nstate)."""
         lead = physics.shape[:-1]
         H = HUMANOIDS_PER_WORLD
-        joint_q = physics[..., : self._coords].reshape(*lead, H, COORDS_PER_HUMANOID)
-        joint_qd = physics[..., self._coords :].reshape(*lead, H, DOFS_PER_HUMANOID)
+        joint_q, joint_qd = self._split(physics)
         quat = torch.from_numpy(np.ascontiguousarray(joint_q[..., 3:7]))
         ang_vel = torch.from_numpy(np.ascontiguousarray(joint_qd[..., 3:6]))
         origin_vel = joint_qd[..., 0:3] - com_minus_origin_velocity(quat, ang_vel, self._pelvis_com_b.expand(*lead, H, 3)).numpy()
@@ -120,7 +133,7 @@ class SimulationRollout:
         rows = np.minimum(np.arange(self.worlds), batch - 1)
         return torch.from_numpy(np.ascontiguousarray(pd_targets[rows, t])).to(self.device, torch.float32)
 
-    def _run(self, start: WorldState, pd_targets: np.ndarray, record_extras: bool):
+    def _run(self, start: WorldState, pd_targets: np.ndarray, record_extras: bool, on_device: bool = False):
         batch, steps = pd_targets.shape[:2]
         if len(start) != batch:
             raise ValueError(f"{len(start)} start states for {batch} target sequences")
@@ -134,6 +147,8 @@ class SimulationRollout:
                 torques.append(sim.joint_torque[:batch].clone())
                 partner.append(sim.partner_force_w[:batch].clone())
                 ground.append(sim.ground_force_w[:batch].clone())
+        if on_device:
+            return torch.stack(states, 1).double()
         stack = lambda values, shape: torch.stack(values, 1).double().cpu().numpy() if values else np.zeros(shape)  # noqa: E731
         physics = stack(states, (batch, 0, self.state_size))
         if not record_extras:
@@ -143,10 +158,11 @@ class SimulationRollout:
         warmstart = sim.save_state(torch.arange(batch, device=self.device)).warmstart.double().cpu().numpy()
         return physics, extras, warmstart
 
-    def rollout(self, start: WorldState, pd_targets: np.ndarray) -> np.ndarray:
+    def rollout(self, start: WorldState, pd_targets: np.ndarray, on_device: bool = False) -> np.ndarray | torch.Tensor:
         """Roll every start state out under its PD targets (B, T, H, 69) rad, each held for one
-        control step; returns the states after each control step (B, T, nstate)."""
-        return self._run(start, pd_targets, record_extras=False)
+        control step; returns the states after each control step (B, T, nstate), with
+        ``on_device`` as a float64 tensor on the simulation's device (T >= 1)."""
+        return self._run(start, pd_targets, record_extras=False, on_device=on_device)
 
     def advance(
         self, start: WorldState, pd_targets: np.ndarray, contact_forces: bool = False

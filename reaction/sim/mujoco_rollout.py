@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -49,6 +50,11 @@ class WorldState:
         """The states at ``indices`` (copies): cloning a world into several is taking it repeatedly."""
         indices = np.asarray(indices)
         return WorldState(self.physics[indices].copy(), self.warmstart[indices].copy())
+
+    @staticmethod
+    def concatenate(states: Sequence[WorldState]) -> WorldState:
+        """One batch of the states of several batches, in order."""
+        return WorldState(np.concatenate([s.physics for s in states]), np.concatenate([s.warmstart for s in states]))
 
 
 @dataclass

@@ -99,11 +99,12 @@ def generate_demos(
     rank: int = 0,
     world_size: int = 1,
     device: str = "cpu",
+    clips_at_once: int = 1,
 ) -> DemoWriter:
     """Run every (clip, attempt) not yet in ``out`` and write what it keeps (the search on
-    ``device``: see ``SamplingTracker``). ``progress(key, kept items)`` is called after each
-    attempt; ``stop_after_attempts`` ends the job early, as a kill would (for tests: the buffered
-    items are not written).
+    ``device``, ``clips_at_once`` attempts searched together: see ``SamplingTracker``).
+    ``progress(key, kept items)`` is called after each attempt; ``stop_after_attempts`` ends the
+    job early, as a kill would (for tests: the buffered items are not written).
 
     Split over ``world_size`` processes, rank r tracks clips r, r + W, ... into
     out/rank_00r/ (a dataset of its own, resumable like any); ``merge_ranks(out)`` joins them."""
@@ -118,23 +119,29 @@ def generate_demos(
         clips, out = clips[rank::world_size], Path(out) / RANK_FOLDER.format(rank)
     writer = DemoWriter(out, job, tracker_identity(sampling), [clip.name for clip in clips], config.shard_steps)
     done = writer.attempts_done()
-    tracker = SamplingTracker(sampling, threads=threads, device=device)
+    pending = [(clip, attempt) for clip in clips for attempt in range(config.attempts) if f"{clip.name}#{attempt}" not in done]
+    stopping_early = stop_after_attempts is not None and stop_after_attempts < len(pending)
+    if stopping_early:
+        pending = pending[:stop_after_attempts]
+    tracker = SamplingTracker(sampling, threads=threads, device=device, clips_at_once=clips_at_once)
+    # Attempts finish out of order when searched together; they are written in the fixed order
+    # (a finished one waits for those before it), so shards never depend on the batching.
+    finished: dict[int, SamplingResult] = {}
     ran = 0
     try:
-        for clip in clips:
-            for attempt in range(config.attempts):
+        results = tracker.track_many([(clip, config.seed + attempt) for clip, attempt in pending])
+        for index, result in results:
+            finished[index] = result
+            while ran in finished:
+                (clip, attempt), result = pending[ran], finished.pop(ran)
                 key = f"{clip.name}#{attempt}"
-                if key in done:
-                    continue
-                if stop_after_attempts is not None and ran == stop_after_attempts:
-                    return writer
-                result = tracker.track(clip, seed=config.seed + attempt)
                 items = attempt_items(clip, attempt, result, tracker, config)
                 writer.add_attempt(key, items)
                 ran += 1
                 if progress is not None:
                     progress(key, len(items))
-        writer.close()
+        if not stopping_early:
+            writer.close()
     finally:
         tracker.close()
     return writer

@@ -20,15 +20,21 @@ unperturbed child.
 On the CPU the rollouts run on MuJoCo's C library (``reaction.sim.mujoco_rollout``), whose warm
 starts are carried along, so the replay reproduces the search bit for bit. On a GPU they run as the
 worlds of the batched simulation (``reaction.sim.batched_rollout``), one world per sample.
+``track_many`` steps several clips' searches together, all their samples in one batch per window:
+a GPU is latency-bound at a few thousand worlds, so more clips at once give more clips per minute
+where more samples on one clip would not.
 
-Shapes: T frames of the clip, H = 2 persons, D = 69 hinges, B rollouts per window, E elites.
+Shapes: T frames of the clip, H = 2 persons, D = 69 hinges, B rollouts per window, E elites,
+C searches stepped together, S samples per search, K knots per plan.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
 import numpy as np
@@ -176,6 +182,47 @@ class SamplingResult:
     backtracks: int = 0  # times the search went back (``backtrack_windows``)
 
 
+GPU_WORLDS_PER_BATCH = 4096
+"""worlds a GPU batch of searches fills by default: a small batch leaves the card latency-bound
+(on an H200 the paired simulation stepped 1024 worlds at 38,000 pair steps/s, 4096 at 58,000;
+benchmarks/results/h200_reaction_speed.json)"""
+
+
+def default_clips_at_once(device: str, samples: int) -> int:
+    """Searches stepped together by default: one on the CPU (MuJoCo's C library gains nothing from
+    batching), enough for ``GPU_WORLDS_PER_BATCH`` worlds elsewhere."""
+    return 1 if device == "cpu" else max(1, GPU_WORLDS_PER_BATCH // samples)
+
+
+@dataclass
+class _Search:
+    """One attempt's search in progress (``SamplingTracker.track_many``)."""
+
+    index: int  # into the attempts
+    clip: InteractionClip
+    rng: np.random.Generator  # draws its perturbations
+    base_targets: np.ndarray  # (T, H, D) rad: reference angles plus feed-forward
+    first: WorldState  # the clip's first state, where the replay starts
+    elites: WorldState  # (E,) kept end states of the last window (1 before the first)
+    elite_plans: np.ndarray  # (E, K, H, D) their plans' knots
+    given_up: np.ndarray  # (H,) partners followed without backtracking from now on
+    start_time: float
+    # Per window: each elite's parent index and its window's targets (for tracing back), and
+    # the elites and plans the window's search started from (for going back).
+    history: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    starts: list[tuple[WorldState, np.ndarray]] = field(default_factory=list)
+    frame: int = 0
+    furthest_frame: int = 0
+    rollouts: int = 0
+    backtracks: int = 0
+    retries: int = 0
+    last_failure_window: int = -1
+
+    @property
+    def last(self) -> int:
+        return self.clip.num_frames - 1
+
+
 class SamplingTracker:
     """Tracks two-person clips by sampling PD targets (see the module docstring)."""
 
@@ -186,11 +233,22 @@ class SamplingTracker:
         threads: int | None = None,
         device: str = "cpu",
         engine: Literal["mujoco", "simulation"] | None = None,
+        clips_at_once: int = 1,
     ):
         """``engine``: "mujoco" (MuJoCo's C library on ``threads`` CPU threads, the default on the
         CPU) or "simulation" (one world per sample of the batched MuJoCo-Warp simulation on
-        ``device``, the default elsewhere: thousands of samples per window on a GPU)."""
+        ``device``, the default elsewhere: thousands of samples per window on a GPU).
+        ``clips_at_once``: searches ``track_many`` steps together; the simulation engine holds
+        ``samples * clips_at_once`` worlds. A GPU steps a few thousand worlds in about the time
+        of a few hundred, so several clips at once give clips per minute where more samples on
+        one clip would not."""
         config.validate()
+        if clips_at_once < 1:
+            raise ValueError(f"clips at once must be at least 1, got {clips_at_once}")
+        self.clips_at_once = clips_at_once
+        # Seconds spent so far in the search's rollouts (the simulation, its copies to the host
+        # included), in scoring them and in committing the kept windows: where a window's time goes.
+        self.time_split = {"rollout_s": 0.0, "cost_s": 0.0, "commit_s": 0.0}
         self.config = config
         self.sim_config = dataclasses.replace(sim or SimConfig(num_worlds=1, cpu_solver="mujoco"), device=device)
         engine = engine or ("mujoco" if device == "cpu" else "simulation")
@@ -199,19 +257,21 @@ class SamplingTracker:
                 raise ValueError(f"the MuJoCo C engine runs on the CPU, not on {device!r}: use engine='simulation'")
             self.engine = MujocoRollout(self.sim_config, threads=threads)
         elif engine == "simulation":
-            self.engine = SimulationRollout(self.sim_config, worlds=config.samples)
+            self.engine = SimulationRollout(self.sim_config, worlds=config.samples * clips_at_once)
         else:
             raise ValueError(f"engine must be 'mujoco' or 'simulation', got {engine!r}")
         self.engine_name = engine
         self._mujoco_model: MujocoRollout | None = None  # see _inverse_dynamics_engine
-        self.kinematics = [HumanoidKinematics(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
+        # Rollouts are scored where they ran: on the simulation's device, or the CPU for MuJoCo C.
+        self.scoring_device = self.engine.device if engine == "simulation" else torch.device("cpu")
+        self.kinematics = [HumanoidKinematics(h, device=self.scoring_device, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         geometry = [collision_points_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
         self._points_b = torch.stack([p for p, _ in geometry])
         self._radius_b = torch.stack([r for _, r in geometry])
         mass_properties = [body_mass_properties(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]
-        self._body_masses = torch.stack([m for m, _ in mass_properties])  # (H, 24) kg
-        self._body_com_b = torch.stack([c for _, c in mass_properties])  # (H, 24, 3) m
-        self._sole_corners_b = torch.stack([sole_corners_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)])  # (H, 4, 4, 3)
+        self._body_masses = torch.stack([m for m, _ in mass_properties]).to(self.scoring_device)  # (H, 24) kg
+        self._body_com_b = torch.stack([c for _, c in mass_properties]).to(self.scoring_device)  # (H, 24, 3) m
+        self._sole_corners_b = torch.stack([sole_corners_b(h, dtype=torch.float64) for h in (self.sim_config.actor, self.sim_config.reactor)]).to(self.scoring_device)  # (H, 4, 4, 3)
         self._noise_std_rad = np.full(sk.NUM_DOFS, config.noise_rad)  # (D,)
         for body in LEG_AND_TRUNK_BODIES:
             self._noise_std_rad[sk.dof_slice(body)] = config.leg_and_trunk_noise_rad
@@ -244,16 +304,25 @@ class SamplingTracker:
         )  # fmt: skip
 
     def body_states(self, physics: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Body positions (..., H, 24, 3), rotations (..., H, 24, 4) and hinge velocities (..., H, 69) of states (..., nstate)."""
-        c = self.engine.coordinates(physics)
+        """Body positions (..., H, 24, 3), rotations (..., H, 24, 4) and hinge velocities (..., H, 69) of states (..., nstate), on the CPU."""
+        return tuple(t.cpu() for t in self._body_states(physics))
+
+    def _body_states(self, physics: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``body_states`` on the scoring device, of host states or of the simulation engine's
+        states on its device (``rollout(..., on_device=True)``)."""
+        if isinstance(physics, torch.Tensor):
+            root_pos, root_quat, joint_angles, joint_vel = self.engine.pose(physics)
+        else:
+            c = self.engine.coordinates(physics)
+            root_pos, root_quat, joint_angles, joint_vel = (
+                torch.from_numpy(np.ascontiguousarray(a)).to(self.scoring_device) for a in (c.root_pos_w, c.root_quat_w, c.joint_angles, c.joint_velocities)
+            )
         positions, rotations = [], []
         for h, kinematics in enumerate(self.kinematics):
-            pos, quat = kinematics.forward(
-                torch.from_numpy(c.root_pos_w[..., h, :]), torch.from_numpy(np.ascontiguousarray(c.root_quat_w[..., h, :])), torch.from_numpy(c.joint_angles[..., h, :])
-            )
+            pos, quat = kinematics.forward(root_pos[..., h, :], root_quat[..., h, :], joint_angles[..., h, :])
             positions.append(pos)
             rotations.append(quat)
-        return torch.stack(positions, -3), torch.stack(rotations, -3), torch.from_numpy(c.joint_velocities)
+        return torch.stack(positions, -3), torch.stack(rotations, -3), joint_vel
 
     def step_cost(self, physics: np.ndarray, offsets: np.ndarray, clip: InteractionClip, frames: np.ndarray) -> np.ndarray:
         """Tracking cost (..., T) of states (..., T, nstate) at clip ``frames`` (T,), reached under
@@ -264,24 +333,41 @@ class SamplingTracker:
         self, physics: np.ndarray, offsets: np.ndarray, clip: InteractionClip, frames: np.ndarray
     ) -> np.ndarray:
         """Tracking cost (..., T, H) of each partner (arguments as ``step_cost``)."""
+        reference = [r[0, 0] for r in self._reference([clip], frames[None])]  # (T, H, ...)
+        return self._partner_cost(physics, offsets, *reference, fps=clip.fps)
+
+    @staticmethod
+    def _reference(clips: Sequence[InteractionClip], frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Reference body positions (C, 1, T, H, 24, 3), rotations (C, 1, T, H, 24, 4) and hinge
+        velocities (C, 1, T, H, 69) of clips (C) at their ``frames`` (C, T); the 1 broadcasts over samples."""
+        def gather(name: str) -> torch.Tensor:
+            return torch.from_numpy(np.stack([np.moveaxis(getattr(clip, name)[:, f], 0, 1) for clip, f in zip(clips, frames)])).double()[:, None]
+
+        return gather("body_pos_w"), gather("body_quat_w"), gather("joint_velocities")
+
+    def _partner_cost(
+        self, physics: np.ndarray, offsets: np.ndarray, ref_body_pos_w: torch.Tensor, ref_body_quat_w: torch.Tensor, ref_joint_vel: torch.Tensor, fps: float
+    ) -> np.ndarray:
+        """Tracking cost (..., T, H) of each partner of states (..., T, nstate; as ``_body_states``
+        takes them) reached under target offsets (..., T, H, D), against references that broadcast
+        to (..., T, H, ...); computed on the scoring device."""
         cfg = self.config
-        body_pos, body_quat, joint_vel = self.body_states(physics)
-        ref_pos = torch.from_numpy(np.moveaxis(clip.body_pos_w[:, frames], 0, 1)).double()  # (T, H, 24, 3)
-        ref_quat = torch.from_numpy(np.moveaxis(clip.body_quat_w[:, frames], 0, 1)).double()
-        ref_joint_vel = torch.from_numpy(np.moveaxis(clip.joint_velocities[:, frames], 0, 1)).double()
+        body_pos, body_quat, joint_vel = self._body_states(physics)
+        device = body_pos.device
+        ref_pos, ref_quat, ref_joint_vel = (r.to(device) for r in (ref_body_pos_w, ref_body_quat_w, ref_joint_vel))
         position_error = ((body_pos - ref_pos) ** 2).sum(-1).mean(-1)  # (..., T, H)
         relative = (body_pos - body_pos[..., :1, :]) - (ref_pos - ref_pos[..., :1, :])
         relative_position_error = (relative**2).sum(-1).mean(-1)
         angle = 2.0 * torch.acos((body_quat * ref_quat).sum(-1).abs().clamp(max=1.0))  # (..., T, H, 24)
         root_height_error = (body_pos[..., 0, 2] - ref_pos[..., 0, 2]) ** 2
         velocity_error = ((joint_vel - ref_joint_vel) ** 2).mean(-1)
-        effort = torch.from_numpy(offsets**2).mean(-1)
+        effort = torch.from_numpy(offsets**2).mean(-1).to(device)
         sole_error = torch.zeros_like(effort)
         if cfg.sole_weight > 0:
             sole_error = ((self._sole_corners_z(body_pos, body_quat) - self._sole_corners_z(ref_pos, ref_quat)) ** 2).mean(-1)
         capture_point_error = torch.zeros_like(effort)
-        if cfg.capture_point_weight > 0 and len(frames) >= 2:
-            capture_point_error = ((self._capture_point(body_pos, body_quat, clip.fps) - self._capture_point(ref_pos, ref_quat, clip.fps)) ** 2).sum(-1)
+        if cfg.capture_point_weight > 0 and physics.shape[-2] >= 2:
+            capture_point_error = ((self._capture_point(body_pos, body_quat, fps) - self._capture_point(ref_pos, ref_quat, fps)) ** 2).sum(-1)
         cost = (
             cfg.position_weight * position_error
             + cfg.relative_position_weight * relative_position_error
@@ -293,7 +379,7 @@ class SamplingTracker:
             + cfg.capture_point_weight * capture_point_error
             + cfg.sole_weight * sole_error
         )
-        return cost.numpy()
+        return cost.cpu().numpy()
 
     def _sole_corners_z(self, body_pos_w: torch.Tensor, body_quat_w: torch.Tensor) -> torch.Tensor:
         """(..., H, 16) heights (m) of the bottom corners of the four foot boxes of body poses (..., H, 24, ...)."""
@@ -309,9 +395,12 @@ class SamplingTracker:
 
     def body_distance(self, physics: np.ndarray, clip: InteractionClip, frame: int) -> np.ndarray:
         """Mean body distance (..., H) in m of states (..., nstate) to the clip's reference at ``frame``."""
+        return self._mean_body_distance(physics, torch.from_numpy(clip.body_pos_w[:, frame]).double())
+
+    def _mean_body_distance(self, physics: np.ndarray, ref_body_pos_w: torch.Tensor) -> np.ndarray:
+        """Mean body distance (..., H) in m of states (..., nstate) to reference body positions broadcasting to (..., H, 24, 3)."""
         body_pos, _, _ = self.body_states(physics)
-        ref_pos = torch.from_numpy(clip.body_pos_w[:, frame]).double()  # (H, 24, 3)
-        return torch.linalg.norm(body_pos - ref_pos, dim=-1).mean(-1).numpy()
+        return torch.linalg.norm(body_pos - ref_body_pos_w, dim=-1).mean(-1).numpy()
 
     def ranking_score(self, partner_cost: np.ndarray) -> np.ndarray:
         """(...,) score to rank samples by (lower is better) from the partners' costs (..., H)."""
@@ -322,14 +411,43 @@ class SamplingTracker:
     def track(self, clip: InteractionClip, progress=None, seed: int | None = None) -> SamplingResult:
         """Track both partners of ``clip`` (30 fps, 2 persons) from its first frame to its last;
         ``seed`` (default: the config's) draws the perturbations, so seeds give distinct attempts."""
+        [(_, result)] = self.track_many([(clip, seed)], progress)
+        return result
+
+    def track_many(
+        self, attempts: Sequence[tuple[InteractionClip, int | None]], progress: Callable[[int], None] | None = None
+    ) -> Iterator[tuple[int, SamplingResult]]:
+        """Track (clip, seed) attempts, up to ``clips_at_once`` searches stepping together (one
+        batch of rollouts per window for all of them), and yield (index into ``attempts``, result)
+        as each finishes; a finished search's place goes to the next attempt. An attempt's result
+        does not depend on what it was batched with. ``progress(frames)`` counts the frames
+        searched, all attempts together."""
+        attempts = list(attempts)
+        for clip, _ in attempts:
+            self._check_clip(clip)
+        waiting = deque(range(len(attempts)))
+        active: list[_Search] = []
+        while waiting or active:
+            while waiting and len(active) < self.clips_at_once:
+                index = waiting.popleft()
+                active.append(self._start_search(index, *attempts[index]))
+            self._search_window([search for search in active if search.frame < search.last], progress)
+            finished = [search for search in active if search.frame >= search.last]
+            active = [search for search in active if search.frame < search.last]
+            if finished:
+                yield from zip((search.index for search in finished), self._replay(finished))
+
+    def _check_clip(self, clip: InteractionClip) -> None:
         if clip.num_persons != HUMANOIDS_PER_WORLD:
             raise ValueError(f"{clip.name}: the sampling tracker tracks two-person clips, this one has {clip.num_persons}")
         if abs(clip.fps - self.sim_config.control_hz) > 1e-6:
             raise ValueError(f"{clip.name}: clip is at {clip.fps:g} fps, the controller steps at {self.sim_config.control_hz:g} Hz")
+        if clip.num_frames < 2:
+            raise ValueError(f"{clip.name}: a clip to track needs at least 2 frames, this one has {clip.num_frames}")
+
+    def _start_search(self, index: int, clip: InteractionClip, seed: int | None) -> _Search:
         cfg = self.config
         start_time = time.perf_counter()
-        rng = np.random.default_rng(cfg.seed if seed is None else seed)
-        H, D = HUMANOIDS_PER_WORLD, sk.NUM_DOFS
         # (T, H, D) rad: what the sampled offsets are added to, the reference angles plus the
         # feed-forward where configured.
         base_targets = np.moveaxis(clip.joint_angles, 0, 1).astype(np.float64)
@@ -337,77 +455,126 @@ class SamplingTracker:
             engine = self._inverse_dynamics_engine() if cfg.torque_feedforward else None
             base_targets = base_targets + reference_pd_feedforward(engine, clip, cfg.torque_feedforward, cfg.velocity_feedforward)
         first = self.first_state(clip)
-        elites = first
-        knots_per_plan = cfg.horizon_windows + 1
-        elite_plans = np.zeros((1, knots_per_plan, H, D))  # target offsets at window boundaries
-        # Per window: each elite's parent index and its window's targets (for tracing back), and
-        # the elites and plans the window's search started from (for going back).
-        history: list[tuple[np.ndarray, np.ndarray]] = []
-        starts: list[tuple[WorldState, np.ndarray]] = []
-        rollouts = backtracks = retries = 0
-        last_failure_window = -1
-        given_up = np.zeros(H, dtype=bool)  # partners followed without backtracking from now on
-        frame = furthest_frame = 0
-        last = clip.num_frames - 1
-        while frame < last:
-            starts.append((elites, elite_plans))
-            steps = min(cfg.window_steps, last - frame)
-            horizon = min(cfg.window_steps * cfg.horizon_windows, last - frame)
-            target_frames = np.arange(frame + 1, frame + 1 + horizon)
-            parents = np.arange(cfg.samples) % len(elites)
-            plans = self._sample_plans(rng, elite_plans[parents], unperturbed=np.arange(cfg.samples) < len(elites))
-            offsets = self._plan_offsets(plans, horizon)  # (B, horizon, H, D)
-            targets = base_targets[target_frames][None] + offsets
-            states = self.engine.rollout(elites.take(parents), targets)
-            rollouts += cfg.samples * horizon
-            partner_cost = self.partner_step_cost(states, offsets, clip, target_frames).sum(-2)  # (B, H)
-            keep = np.argsort(self.ranking_score(partner_cost), kind="stable")[: cfg.elites]
-            parent_keep, plan_keep = parents[keep], plans[keep]
-            window_targets = base_targets[target_frames[:steps]][None] + self._plan_offsets(plan_keep, steps)
-            # The kept plans' first window is committed, stepped once more for the warm starts.
-            elites, _, _ = self.engine.advance(elites.take(parent_keep), window_targets)
-            elite_plans = plan_keep
-            history.append((parent_keep, window_targets))
-            frame += steps
-            window = len(history) - 1
+        return _Search(
+            index=index, clip=clip, rng=np.random.default_rng(cfg.seed if seed is None else seed), base_targets=base_targets,
+            first=first, elites=first, elite_plans=np.zeros((1, cfg.horizon_windows + 1, HUMANOIDS_PER_WORLD, sk.NUM_DOFS)),
+            given_up=np.zeros(HUMANOIDS_PER_WORLD, dtype=bool), start_time=start_time,
+        )  # fmt: skip
+
+    def _search_window(self, searches: list[_Search], progress: Callable[[int], None] | None) -> None:
+        """One window of every search in ``searches`` (C of them): sample, roll out and score all
+        their plans in one batch, commit each search's best first windows."""
+        if not searches:
+            return
+        cfg = self.config
+        C, S, E, H, D = len(searches), cfg.samples, cfg.elites, HUMANOIDS_PER_WORLD, sk.NUM_DOFS
+        for search in searches:
+            search.starts.append((search.elites, search.elite_plans))
+        frame = np.array([search.frame for search in searches])
+        last = np.array([search.last for search in searches])
+        steps = np.minimum(cfg.window_steps, last - frame)  # (C,) committed this window
+        horizons = np.minimum(cfg.window_steps * cfg.horizon_windows, last - frame)  # (C,) scored
+        horizon = int(horizons.max())
+        # (C, horizon) clip frames the steps aim at: a search nearer its clip's end than the
+        # longest horizon holds its last frame, and those steps are left out of its cost.
+        target_frames = np.minimum(frame[:, None] + 1 + np.arange(horizon), last[:, None])
+        in_clip = np.arange(horizon)[None] < horizons[:, None]  # (C, horizon)
+        parents = np.arange(S)[None] % np.array([len(search.elites) for search in searches])[:, None]  # (C, S)
+        # Each search draws from its own generator, so batching never changes its draws.
+        plans = np.stack([
+            self._sample_plans(search.rng, search.elite_plans[parents[c]], unperturbed=np.arange(S) < len(search.elites))
+            for c, search in enumerate(searches)
+        ])  # fmt: skip  # (C, S, K, H, D)
+        offsets = self._plan_offsets(plans.reshape(C * S, *plans.shape[2:]), horizon).reshape(C, S, horizon, H, D)
+        base = np.stack([search.base_targets[target_frames[c]] for c, search in enumerate(searches)])  # (C, horizon, H, D)
+        start = WorldState.concatenate([search.elites.take(parents[c]) for c, search in enumerate(searches)])
+        clock = time.perf_counter()
+        targets = (base[:, None] + offsets).reshape(C * S, horizon, H, D)
+        if self.engine_name == "simulation":  # scored where they are: no host copy of C x S x horizon states
+            states = self.engine.rollout(start, targets, on_device=True)
+        else:
+            states = self.engine.rollout(start, targets)
+        clock = self._split("rollout_s", clock)
+        reference = self._reference([search.clip for search in searches], target_frames)
+        step_cost = self._partner_cost(states.reshape(C, S, horizon, -1), offsets, *reference, fps=searches[0].clip.fps)  # (C, S, horizon, H)
+        partner_cost = (step_cost * in_clip[:, None, :, None]).sum(-2)  # (C, S, H)
+        keep = np.argsort(self.ranking_score(partner_cost), axis=-1, kind="stable")[:, :E]  # (C, E)
+        clock = self._split("cost_s", clock)
+        parent_keep = np.take_along_axis(parents, keep, -1)
+        plan_keep = plans[np.arange(C)[:, None], keep]  # (C, E, K, H, D)
+        most_steps = int(steps.max())
+        window_targets = base[:, None, :most_steps] + self._plan_offsets(plan_keep.reshape(C * E, *plan_keep.shape[2:]), most_steps).reshape(C, E, most_steps, H, D)
+        # The kept plans' first window is committed, stepped once more for the warm starts.
+        start = WorldState.concatenate([search.elites.take(parent_keep[c]) for c, search in enumerate(searches)])
+        end, physics, _ = self.engine.advance(start, window_targets.reshape(C * E, most_steps, H, D))
+        # A search with fewer steps than the others is in its clip's last window: its end state's
+        # warm start (after the longest window) is never stepped from again.
+        ends = WorldState(physics[np.arange(C * E), np.repeat(steps, E) - 1], end.warmstart)
+        self._split("commit_s", clock)
+        if cfg.backtrack_windows > 0:
+            reference_pos = torch.from_numpy(np.stack([search.clip.body_pos_w[:, f] for search, f in zip(searches, frame + steps)])).double()
+            distance = self._mean_body_distance(ends.physics.reshape(C, E, -1), reference_pos[:, None]).min(1)  # (C, H)
+        for c, search in enumerate(searches):  # bookkeeping only: the window's numbers are batched above
+            search.rollouts += S * int(horizons[c])
+            search.elites = ends.take(np.arange(c * E, (c + 1) * E))
+            search.elite_plans = plan_keep[c]
+            search.history.append((parent_keep[c], window_targets[c, :, : steps[c]]))
+            search.frame += int(steps[c])
             if cfg.backtrack_windows > 0:
-                if window > last_failure_window + cfg.backtrack_windows:
-                    retries = 0  # past the last trouble spot: a new failure gets its own retries
-                failed = (self.body_distance(elites.physics, clip, frame).min(0) > cfg.failure_distance_m) & ~given_up  # (H,)
-                if failed.any() and retries < cfg.max_backtracks:
-                    retries, backtracks, last_failure_window = retries + 1, backtracks + 1, window
-                    back_to = max(0, window + 1 - cfg.backtrack_windows)
-                    elites, elite_plans = starts[back_to]
-                    del history[back_to:], starts[back_to:]
-                    frame = back_to * cfg.window_steps
-                    continue
-                given_up |= failed
-            if progress is not None and frame > furthest_frame:
-                progress(frame - furthest_frame)
-            furthest_frame = max(furthest_frame, frame)
-        # Trace the best final elite back to the first frame.
-        chosen = 0  # elites are sorted by their last window's score
-        windows = []
-        for parent_of, window_targets in reversed(history):
-            windows.append(window_targets[chosen])
-            chosen = parent_of[chosen]
-        pd_targets = np.concatenate(windows[::-1], axis=0)  # (T - 1, H, D)
-        # The demonstration is the replay from the first state (exact: warm starts are carried).
-        _, physics, torques, forces = self.engine.advance(first, pd_targets[None], contact_forces=True)
-        physics = np.concatenate([first.physics, physics[0]], axis=0)
-        frames = np.arange(1, clip.num_frames)
-        cost = self.step_cost(physics[1:], pd_targets - base_targets[1:], clip, frames)
-        return SamplingResult(
-            pd_targets=pd_targets,
-            physics=physics,
-            joint_torque=torques[0],
-            contact_forces=ContactForces(forces.partner_force_w[0], forces.ground_force_w[0]),
-            cost=cost,
-            rollout_clip=self.rollout_clip(physics, clip),
-            rollouts=rollouts,
-            wall_s=time.perf_counter() - start_time,
-            backtracks=backtracks,
-        )
+                self._maybe_backtrack(search, distance[c])
+            if progress is not None and search.frame > search.furthest_frame:
+                progress(search.frame - search.furthest_frame)
+            search.furthest_frame = max(search.furthest_frame, search.frame)
+
+    def _split(self, part: str, since: float) -> float:
+        now = time.perf_counter()
+        self.time_split[part] += now - since
+        return now
+
+    def _maybe_backtrack(self, search: _Search, elite_distance: np.ndarray) -> None:
+        """On a failure (every kept state has a partner off its reference), go back
+        ``backtrack_windows`` windows and search again with new draws (later SAMCON work)."""
+        cfg = self.config
+        window = len(search.history) - 1
+        if window > search.last_failure_window + cfg.backtrack_windows:
+            search.retries = 0  # past the last trouble spot: a new failure gets its own retries
+        failed = (elite_distance > cfg.failure_distance_m) & ~search.given_up  # (H,)
+        if failed.any() and search.retries < cfg.max_backtracks:
+            search.retries, search.backtracks, search.last_failure_window = search.retries + 1, search.backtracks + 1, window
+            back_to = max(0, window + 1 - cfg.backtrack_windows)
+            search.elites, search.elite_plans = search.starts[back_to]
+            del search.history[back_to:], search.starts[back_to:]
+            search.frame = back_to * cfg.window_steps
+            return
+        search.given_up |= failed
+
+    def _replay(self, searches: list[_Search]) -> list[SamplingResult]:
+        """Trace every search's best final elite back to the first frame and replay its targets
+        from the clip's first state, all in one batch: the replay is the demonstration (exact:
+        warm starts are carried)."""
+        pd_targets = []
+        for search in searches:
+            chosen = 0  # elites are sorted by their last window's score
+            windows = []
+            for parent_of, window_targets in reversed(search.history):
+                windows.append(window_targets[chosen])
+                chosen = parent_of[chosen]
+            pd_targets.append(np.concatenate(windows[::-1], axis=0))  # (T - 1, H, D)
+        longest = max(len(targets) for targets in pd_targets)
+        padded = np.stack([np.concatenate([t, np.repeat(t[-1:], longest - len(t), axis=0)]) for t in pd_targets])
+        _, physics, torques, forces = self.engine.advance(WorldState.concatenate([search.first for search in searches]), padded, contact_forces=True)
+        results = []
+        for c, (search, targets) in enumerate(zip(searches, pd_targets)):
+            steps = len(targets)
+            clip_physics = np.concatenate([search.first.physics, physics[c, :steps]], axis=0)
+            cost = self.step_cost(clip_physics[1:], targets - search.base_targets[1:], search.clip, np.arange(1, search.clip.num_frames))
+            results.append(SamplingResult(
+                pd_targets=targets, physics=clip_physics, joint_torque=torques[c, :steps],
+                contact_forces=ContactForces(forces.partner_force_w[c, :steps], forces.ground_force_w[c, :steps]),
+                cost=cost, rollout_clip=self.rollout_clip(clip_physics, search.clip), rollouts=search.rollouts,
+                wall_s=time.perf_counter() - search.start_time, backtracks=search.backtracks,
+            ))  # fmt: skip
+        return results
 
     def _sample_plans(self, rng: np.random.Generator, parent_plans: np.ndarray, unperturbed: np.ndarray) -> np.ndarray:
         """(B, K, H, D) knots of target offsets at the window boundaries of the horizon: the
