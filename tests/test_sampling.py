@@ -246,6 +246,13 @@ def test_the_batched_simulation_engine_follows_mujoco_and_its_search_replays_exa
         assert np.abs(c_mujoco.joint_angles - c_batched.joint_angles).max() < 1e-3
         assert np.abs(c_mujoco.root_lin_vel_w - c_batched.root_lin_vel_w).max() < 1e-2
         assert np.abs(ground_mujoco.sum((0, 1)) - ground_batched.sum((0, 1))).max() < 0.01 * np.abs(ground_mujoco).sum()
+        # States left on the device, and warm starts kept mid-rollout, as advance gives them.
+        batch = batched.first_state(clip).take([0, 0])
+        wiggled = reference.repeat(2, 0) + np.random.default_rng(1).normal(0.0, 0.05, (2, *reference.shape[1:]))
+        on_device, warmstart = batched.engine.rollout_on_device(batch, wiggled, warmstart_after=3)
+        middle, _, _ = batched.engine.advance(batch, wiggled[:, :3])
+        assert np.array_equal(on_device.cpu().numpy(), batched.engine.rollout(batch, wiggled))
+        assert np.array_equal(warmstart.cpu().numpy(), middle.warmstart)
         result = batched.track(clip)
         _, replay, _ = batched.engine.advance(batched.first_state(clip), result.pd_targets[None])
         assert np.array_equal(replay[0], result.physics[1:])

@@ -80,7 +80,7 @@ class SimulationRollout:
     def pose(self, physics: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Root positions (..., H, 3), root quaternions (..., H, 4), hinge angles and hinge rates
         (..., H, 69) of states (..., nstate) as views, on the states' device: what scoring a
-        rollout where it ran needs (``rollout(..., on_device=True)``)."""
+        rollout where it ran needs (``rollout_on_device``)."""
         joint_q, joint_qd = self._split(physics)
         return joint_q[..., 0:3], joint_q[..., 3:7], joint_q[..., 7:], joint_qd[..., 6:]
 
@@ -133,22 +133,27 @@ class SimulationRollout:
         rows = np.minimum(np.arange(self.worlds), batch - 1)
         return torch.from_numpy(np.ascontiguousarray(pd_targets[rows, t])).to(self.device, torch.float32)
 
-    def _run(self, start: WorldState, pd_targets: np.ndarray, record_extras: bool, on_device: bool = False):
+    def _run(self, start: WorldState, pd_targets: np.ndarray, record_extras: bool, on_device: bool = False, warmstart_after: int | None = None):
         batch, steps = pd_targets.shape[:2]
         if len(start) != batch:
             raise ValueError(f"{len(start)} start states for {batch} target sequences")
+        if warmstart_after is not None and not 1 <= warmstart_after <= steps:
+            raise ValueError(f"warm starts after step {warmstart_after} of a {steps}-step rollout")
         self._load(start)
         sim = self.sim
         states, torques, partner, ground = [], [], [], []
+        saved_warmstart = None
         for t in range(steps):  # over time; the batch steps together
             sim.step(self._targets(pd_targets, t))
+            if t + 1 == warmstart_after:
+                saved_warmstart = sim.save_state(torch.arange(batch, device=self.device)).warmstart.double()
             states.append(torch.cat([sim.joint_q.reshape(self.worlds, -1), sim.joint_qd.reshape(self.worlds, -1)], dim=-1)[:batch].clone())
             if record_extras:
                 torques.append(sim.joint_torque[:batch].clone())
                 partner.append(sim.partner_force_w[:batch].clone())
                 ground.append(sim.ground_force_w[:batch].clone())
         if on_device:
-            return torch.stack(states, 1).double()
+            return torch.stack(states, 1).double(), saved_warmstart
         stack = lambda values, shape: torch.stack(values, 1).double().cpu().numpy() if values else np.zeros(shape)  # noqa: E731
         physics = stack(states, (batch, 0, self.state_size))
         if not record_extras:
@@ -158,11 +163,17 @@ class SimulationRollout:
         warmstart = sim.save_state(torch.arange(batch, device=self.device)).warmstart.double().cpu().numpy()
         return physics, extras, warmstart
 
-    def rollout(self, start: WorldState, pd_targets: np.ndarray, on_device: bool = False) -> np.ndarray | torch.Tensor:
+    def rollout(self, start: WorldState, pd_targets: np.ndarray) -> np.ndarray:
         """Roll every start state out under its PD targets (B, T, H, 69) rad, each held for one
-        control step; returns the states after each control step (B, T, nstate), with
-        ``on_device`` as a float64 tensor on the simulation's device (T >= 1)."""
-        return self._run(start, pd_targets, record_extras=False, on_device=on_device)
+        control step; returns the states after each control step (B, T, nstate)."""
+        return self._run(start, pd_targets, record_extras=False)
+
+    def rollout_on_device(self, start: WorldState, pd_targets: np.ndarray, warmstart_after: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """As ``rollout``, the states left on the simulation's device as a float64 tensor (B, T,
+        nstate), and the solver's warm starts (B, nv) after step ``warmstart_after`` (1..T): a
+        trajectory chosen afterwards continues from there as ``advance`` would, without being
+        stepped again."""
+        return self._run(start, pd_targets, record_extras=False, on_device=True, warmstart_after=warmstart_after)
 
     def advance(
         self, start: WorldState, pd_targets: np.ndarray, contact_forces: bool = False

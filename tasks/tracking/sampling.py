@@ -309,7 +309,7 @@ class SamplingTracker:
 
     def _body_states(self, physics: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``body_states`` on the scoring device, of host states or of the simulation engine's
-        states on its device (``rollout(..., on_device=True)``)."""
+        states on its device (``SimulationRollout.rollout_on_device``)."""
         if isinstance(physics, torch.Tensor):
             root_pos, root_quat, joint_angles, joint_vel = self.engine.pose(physics)
         else:
@@ -489,11 +489,12 @@ class SamplingTracker:
         base = np.stack([search.base_targets[target_frames[c]] for c, search in enumerate(searches)])  # (C, horizon, H, D)
         start = WorldState.concatenate([search.elites.take(parents[c]) for c, search in enumerate(searches)])
         clock = time.perf_counter()
-        targets = (base[:, None] + offsets).reshape(C * S, horizon, H, D)
-        if self.engine_name == "simulation":  # scored where they are: no host copy of C x S x horizon states
-            states = self.engine.rollout(start, targets, on_device=True)
+        targets = base[:, None] + offsets  # (C, S, horizon, H, D)
+        on_device = self.engine_name == "simulation"
+        if on_device:  # scored where they are: no host copy of C x S x horizon states
+            states, warmstart = self.engine.rollout_on_device(start, targets.reshape(C * S, horizon, H, D), warmstart_after=min(cfg.window_steps, horizon))
         else:
-            states = self.engine.rollout(start, targets)
+            states = self.engine.rollout(start, targets.reshape(C * S, horizon, H, D))
         clock = self._split("rollout_s", clock)
         reference = self._reference([search.clip for search in searches], target_frames)
         step_cost = self._partner_cost(states.reshape(C, S, horizon, -1), offsets, *reference, fps=searches[0].clip.fps)  # (C, S, horizon, H)
@@ -503,13 +504,19 @@ class SamplingTracker:
         parent_keep = np.take_along_axis(parents, keep, -1)
         plan_keep = plans[np.arange(C)[:, None], keep]  # (C, E, K, H, D)
         most_steps = int(steps.max())
-        window_targets = base[:, None, :most_steps] + self._plan_offsets(plan_keep.reshape(C * E, *plan_keep.shape[2:]), most_steps).reshape(C, E, most_steps, H, D)
-        # The kept plans' first window is committed, stepped once more for the warm starts.
-        start = WorldState.concatenate([search.elites.take(parent_keep[c]) for c, search in enumerate(searches)])
-        end, physics, _ = self.engine.advance(start, window_targets.reshape(C * E, most_steps, H, D))
+        window_targets = targets[np.arange(C)[:, None], keep, :most_steps]  # (C, E, most_steps, H, D): the kept plans' first window
         # A search with fewer steps than the others is in its clip's last window: its end state's
         # warm start (after the longest window) is never stepped from again.
-        ends = WorldState(physics[np.arange(C * E), np.repeat(steps, E) - 1], end.warmstart)
+        end_step = np.repeat(steps, E) - 1  # (C * E,)
+        if on_device:
+            # The rollout passed through every kept window's end: its states and warm starts there.
+            rows = torch.from_numpy((np.arange(C)[:, None] * S + keep).reshape(-1)).to(states.device)
+            ends = WorldState(states[rows, torch.from_numpy(end_step).to(states.device)].cpu().numpy(), warmstart[rows].cpu().numpy())
+        else:
+            # MuJoCo's rollout returns no warm starts: the kept windows are stepped once more.
+            start = WorldState.concatenate([search.elites.take(parent_keep[c]) for c, search in enumerate(searches)])
+            end, physics, _ = self.engine.advance(start, window_targets.reshape(C * E, most_steps, H, D))
+            ends = WorldState(physics[np.arange(C * E), end_step], end.warmstart)
         self._split("commit_s", clock)
         if cfg.backtrack_windows > 0:
             reference_pos = torch.from_numpy(np.stack([search.clip.body_pos_w[:, f] for search, f in zip(searches, frame + steps)])).double()
