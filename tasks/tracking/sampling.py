@@ -246,9 +246,10 @@ class SamplingTracker:
         if clips_at_once < 1:
             raise ValueError(f"clips at once must be at least 1, got {clips_at_once}")
         self.clips_at_once = clips_at_once
-        # Seconds spent so far in the search's rollouts (the simulation, its copies to the host
-        # included), in scoring them and in committing the kept windows: where a window's time goes.
-        self.time_split = {"rollout_s": 0.0, "cost_s": 0.0, "commit_s": 0.0}
+        # Seconds spent so far in drawing the plans, in the rollouts (the simulation, with its
+        # copies to the host on the CPU engine), in scoring them and in committing the kept
+        # windows: where a window's time goes.
+        self.time_split = {"sample_s": 0.0, "rollout_s": 0.0, "cost_s": 0.0, "commit_s": 0.0}
         self.config = config
         self.sim_config = dataclasses.replace(sim or SimConfig(num_worlds=1, cpu_solver="mujoco"), device=device)
         engine = engine or ("mujoco" if device == "cpu" else "simulation")
@@ -467,6 +468,7 @@ class SamplingTracker:
         if not searches:
             return
         cfg = self.config
+        clock = time.perf_counter()
         C, S, E, H, D = len(searches), cfg.samples, cfg.elites, HUMANOIDS_PER_WORLD, sk.NUM_DOFS
         for search in searches:
             search.starts.append((search.elites, search.elite_plans))
@@ -488,17 +490,19 @@ class SamplingTracker:
         offsets = self._plan_offsets(plans.reshape(C * S, *plans.shape[2:]), horizon).reshape(C, S, horizon, H, D)
         base = np.stack([search.base_targets[target_frames[c]] for c, search in enumerate(searches)])  # (C, horizon, H, D)
         start = WorldState.concatenate([search.elites.take(parents[c]) for c, search in enumerate(searches)])
-        clock = time.perf_counter()
         targets = base[:, None] + offsets  # (C, S, horizon, H, D)
+        clock = self._split("sample_s", clock)
         on_device = self.engine_name == "simulation"
         if on_device:  # scored where they are: no host copy of C x S x horizon states
             states, warmstart = self.engine.rollout_on_device(start, targets.reshape(C * S, horizon, H, D), warmstart_after=min(cfg.window_steps, horizon))
+            if states.is_cuda:  # for an honest time split; the scoring waits for these states anyway
+                torch.cuda.synchronize(states.device)
         else:
             states = self.engine.rollout(start, targets.reshape(C * S, horizon, H, D))
         clock = self._split("rollout_s", clock)
         reference = self._reference([search.clip for search in searches], target_frames)
-        step_cost = self._partner_cost(states.reshape(C, S, horizon, -1), offsets, *reference, fps=searches[0].clip.fps)  # (C, S, horizon, H)
-        partner_cost = (step_cost * in_clip[:, None, :, None]).sum(-2)  # (C, S, H)
+        cost_per_step = self._partner_cost(states.reshape(C, S, horizon, -1), offsets, *reference, fps=searches[0].clip.fps)  # (C, S, horizon, H)
+        partner_cost = (cost_per_step * in_clip[:, None, :, None]).sum(-2)  # (C, S, H)
         keep = np.argsort(self.ranking_score(partner_cost), axis=-1, kind="stable")[:, :E]  # (C, E)
         clock = self._split("cost_s", clock)
         parent_keep = np.take_along_axis(parents, keep, -1)
