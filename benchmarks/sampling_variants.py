@@ -3,8 +3,9 @@
     python -m benchmarks.sampling_variants --motions outputs/salsa --clips 60_01 60_02 60_05 60_10 \\
         --seconds 4 --variant default= rollouts_256="samples=256" hz_240="physics_hz=240" --json OUT.json
 
-Every variant tracks the first ``--seconds`` of every clip with the sampling tracker on MuJoCo's C
-library and reports the seconds each partner stays within 0.5 m of its reference (the success
+Every variant tracks the first ``--seconds`` of every clip with the sampling tracker (on MuJoCo's C
+library, or with ``--device cuda`` on the batched simulation, all of a variant's clips and seeds
+searched together) and reports the seconds each partner stays within 0.5 m of its reference (the success
 criterion of ``eval tracker``, ``reaction.metrics.tracking``), their mean, and the wall time. A
 variant is NAME=OVERRIDES, the overrides space-separated KEY=VALUE pairs of
 ``SamplingTrackerConfig`` fields, ``physics_hz`` of the simulation or ``friction`` (both humanoids and
@@ -22,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import platform
-import time
 from dataclasses import dataclass, field
 from datetime import date
 from pathlib import Path
@@ -52,6 +52,10 @@ class SamplingVariantsArgs:
     """track each partner on its own (the other a still copy 20 m away); the mean is over the tracked partners"""
     threads: int = 1
     """MuJoCo rollout threads (1 leaves the other core to a second run beside this one)"""
+    device: str = "cpu"
+    """cpu: rollouts on MuJoCo's C library; cuda: worlds of the batched simulation"""
+    clips_at_once: int | None = None
+    """(clip, seed) searches stepped together; None: 1 on the CPU, all of a variant's elsewhere"""
     json: Path | None = None
 
 
@@ -125,6 +129,7 @@ def run(args: SamplingVariantsArgs) -> dict:
         "date": date.today().isoformat(),
         "cpu": platform.processor() or platform.machine(),
         "threads": args.threads,
+        "device": args.device,
         "samples_unless_overridden": args.samples,
         "seconds": args.seconds,
         "seeds": list(args.seeds),
@@ -135,30 +140,30 @@ def run(args: SamplingVariantsArgs) -> dict:
     for name, tracker_overrides, sim_overrides in variants:
         config = SamplingTrackerConfig(**{"samples": args.samples, **tracker_overrides})
         sim = simulation_config(sim_overrides)
-        tracker = SamplingTracker(config, sim=sim, threads=args.threads)
+        attempts = [(reference, person, seed) for reference, person in tasks for seed in args.seeds]
+        clips_at_once = args.clips_at_once or (1 if args.device == "cpu" else len(attempts))
+        tracker = SamplingTracker(config, sim=sim, threads=args.threads, device=args.device, clips_at_once=clips_at_once)
         rows = []
         try:
-            for reference, person in tasks:
-                for seed in args.seeds:
-                    start = time.perf_counter()
-                    result = tracker.track(reference, seed=seed)
-                    metrics = score_rollouts([reference], [result.rollout_clip]).metrics
-                    rows.append({
-                        "clip": reference.name,
-                        **({} if person is None else {"alone": person}),
-                        "seed": seed,
-                        "tracked_s_per_partner": [round(float(v), 3) for v in metrics["tracked_s"]],
-                        "wall_s": round(time.perf_counter() - start, 1),
-                    })  # fmt: skip
-                    tracked = [v for row in rows for h, v in enumerate(row["tracked_s_per_partner"]) if row.get("alone", h) == h]
-                    report["variants"][name] = {
-                        "overrides": {**tracker_overrides, **sim_overrides},
-                        "mean_tracked_s_per_partner": float(np.mean(tracked)),
-                        "per_clip": rows,
-                    }
-                    print(f"{name} {reference.name}{'' if person is None else f' partner {person} alone'} seed {seed}: {rows[-1]['tracked_s_per_partner']} s tracked, {rows[-1]['wall_s']} s", flush=True)
-                    if args.json is not None:
-                        atomic_write_text(args.json, json.dumps(report, indent=1))
+            for index, result in tracker.track_many([(reference, seed) for reference, _, seed in attempts]):
+                reference, person, seed = attempts[index]
+                metrics = score_rollouts([reference], [result.rollout_clip]).metrics
+                rows.append({
+                    "clip": reference.name,
+                    **({} if person is None else {"alone": person}),
+                    "seed": seed,
+                    "tracked_s_per_partner": [round(float(v), 3) for v in metrics["tracked_s"]],
+                    "wall_s": round(result.wall_s, 1),  # with several searches at once, theirs too
+                })  # fmt: skip
+                tracked = [v for row in rows for h, v in enumerate(row["tracked_s_per_partner"]) if row.get("alone", h) == h]
+                report["variants"][name] = {
+                    "overrides": {**tracker_overrides, **sim_overrides},
+                    "mean_tracked_s_per_partner": float(np.mean(tracked)),
+                    "per_clip": rows,
+                }
+                print(f"{name} {reference.name}{'' if person is None else f' partner {person} alone'} seed {seed}: {rows[-1]['tracked_s_per_partner']} s tracked, {rows[-1]['wall_s']} s", flush=True)
+                if args.json is not None:
+                    atomic_write_text(args.json, json.dumps(report, indent=1))
         finally:
             tracker.close()
         print(f"{name}: mean {report['variants'][name]['mean_tracked_s_per_partner']:.2f} s tracked per partner", flush=True)
