@@ -394,10 +394,6 @@ class SamplingTracker:
         omega = torch.sqrt(GRAVITY_M_S2 / com[..., 2:3].clamp(min=0.1))
         return com[..., :2] + velocity[..., :2] / omega
 
-    def body_distance(self, physics: np.ndarray, clip: InteractionClip, frame: int) -> np.ndarray:
-        """Mean body distance (..., H) in m of states (..., nstate) to the clip's reference at ``frame``."""
-        return self._mean_body_distance(physics, torch.from_numpy(clip.body_pos_w[:, frame]).double())
-
     def _mean_body_distance(self, physics: np.ndarray, ref_body_pos_w: torch.Tensor) -> np.ndarray:
         """Mean body distance (..., H) in m of states (..., nstate) to reference body positions broadcasting to (..., H, 24, 3)."""
         body_pos, _, _ = self.body_states(physics)
