@@ -10,8 +10,9 @@ that the bytes written are those of a tracker that never fails, the most the job
 JSON holds the job's time, its rate in pair control steps per second beside the bare paired
 simulation stepping the same worlds with the tracking task's settings on the same card, the GB
 written, the peak GPU memory and where the time went (setup, simulation, copies to the host,
-waiting for the writer); it is rewritten after every chunk, so a killed run leaves its
-rate so far.
+waiting for the writer). Inside the simulation, the solver's own time is timed on the device, which
+gives the solver's rate on the job's own workload beside the bare rate on standing humanoids. The
+JSON is rewritten after every chunk, so a killed run leaves its rate so far.
 """
 
 from __future__ import annotations
@@ -177,7 +178,14 @@ def run(args: DemoScaleArgs) -> dict:
         rate = done["steps"] / max(elapsed, 1e-9)
         result.update({"job_s": elapsed, "share_of_bare": rate / result["bare_sim_pair_steps_per_s"], "attempts_done": done["attempts"], "pair_steps_done": done["steps"],
                        "job_pair_steps_per_s": rate, "gb_written": _folder_gb(args.out) if args.out.exists() else 0.0,
-                       "gpu_memory": _gpu_memory(device), "time_split_s": dict(timings), "finished": final})  # fmt: skip
+                       "gpu_memory": _gpu_memory(device), "time_split_s": {k: v for k, v in timings.items() if k.endswith("_s")}, "finished": final})  # fmt: skip
+        simulated, physics_s = timings.get("simulated_pair_steps", 0), timings.get("physics_s", 0.0)
+        if physics_s > 0:
+            # The bare rate above holds humanoids standing still; the job's own physics time gives
+            # the solver's rate on the job's workload (moving, touching, fallen humanoids), and the
+            # share of the simulate loop it takes is what the tracker and recording cost on top.
+            result.update({"simulated_pair_steps": int(simulated), "physics_pair_steps_per_s_on_job": simulated / physics_s,
+                           "physics_share_of_simulate": physics_s / max(timings["simulate_s"], 1e-9)})  # fmt: skip
         if args.json is not None:
             atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
 

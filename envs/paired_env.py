@@ -224,18 +224,7 @@ class PairedMotionEnv:
         Returns observations (dict of (W, H, n)), reward (W, H), reset (W,) worlds that ended,
         time_out (W, H) per humanoid (bootstrapped ends), and a log dict of 0-d tensors.
         """
-        self.actions = actions.clamp(-1.0, 1.0)
-        targets = self.config.action_scale * self.actions
-        if self.config.residual_actions:
-            targets = targets + self.reference(1).joint_angles
-            if self._feedforward:
-                targets = targets + self.reference(1).pd_feedforward
-        self.sim.step(targets)
-        self.clip_time = self.clip_time + self.dt
-        self.episode_steps += 1
-        # The old "one step ahead" reference is the new "now": keep it instead of querying again.
-        self._reference = {offset - 1: state for offset, state in self._reference.items() if offset >= 1}
-
+        self.advance(actions)
         log: dict[str, torch.Tensor] = {}
         reward = torch.zeros(self.num_worlds, HUMANOIDS_PER_WORLD, device=self.device)
         for term in self.config.rewards:
@@ -293,6 +282,22 @@ class PairedMotionEnv:
         if auto_reset:
             self.reset(world_done)
         return self.observations(), reward, world_done, time_out, log
+
+    def advance(self, actions: torch.Tensor) -> None:
+        """The physics and clock of ``step`` without its rewards, terminations and resets: for
+        rollouts that score themselves (demonstration generation). ``observations()`` after it
+        equals ``step``'s."""
+        self.actions = actions.clamp(-1.0, 1.0)
+        targets = self.config.action_scale * self.actions
+        if self.config.residual_actions:
+            targets = targets + self.reference(1).joint_angles
+            if self._feedforward:
+                targets = targets + self.reference(1).pd_feedforward
+        self.sim.step(targets)
+        self.clip_time = self.clip_time + self.dt
+        self.episode_steps += 1
+        # The old "one step ahead" reference is the new "now": keep it instead of querying again.
+        self._reference = {offset - 1: state for offset, state in self._reference.items() if offset >= 1}
 
     def observations(self) -> dict[str, torch.Tensor]:
         return {group: torch.cat([term(self) for term in terms], dim=-1) for group, terms in self.config.observations.items()}

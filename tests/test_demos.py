@@ -254,7 +254,11 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     def run(out, **kwargs):
         return generate_demos_rl(short_clips, out, config, checkpoint, "cpu", num_worlds=3, **kwargs)
 
-    run(tmp_path / "whole")
+    timings: dict[str, float] = {}
+    run(tmp_path / "whole", timings=timings)
+    # The solver's own time is part of the simulate loop's; 4 attempts in chunks of 3 worlds.
+    assert 0 < timings["physics_s"] < timings["simulate_s"]
+    assert timings["simulated_pair_steps"] > 0 and timings["simulated_pair_steps"] % 3 == 0
     dataset = DemoDataset(tmp_path / "whole")
     assert dataset.manifest["tracker"].startswith("rl:") and dataset.verify() == []
     records = list(dataset.items())

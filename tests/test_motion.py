@@ -48,6 +48,25 @@ def test_clip_save_load_round_trip_and_derived_quantities(tmp_path):
     assert clip.body_pos_w.shape == (2, 20, 24, 3) and clip.foot_contact.shape == (2, 20, 4)
 
 
+def test_mirrored_clip_swaps_left_and_right_and_mirrors_back_to_the_clip():
+    from reaction.learning.states import mirror_action
+
+    clip = builtin_clips(["high_five"])[0]
+    mirrored = clip.mirrored()
+    assert mirrored.name == "high_five_mirrored" and mirrored.metadata["mirrored_from"] == "high_five"
+    # The mirrored clip's left wrist goes where the clip's right wrist went, across the x-z plane,
+    # up to the SMPL body's own asymmetry (about a centimetre).
+    left, right = sk.BODY_NAMES.index("L_Wrist"), sk.BODY_NAMES.index("R_Wrist")
+    expected = clip.body_pos_w[:, :, right] * np.array([1.0, -1.0, 1.0])
+    assert np.abs(mirrored.body_pos_w[:, :, left] - expected).max() < 0.03
+    assert np.abs(mirrored.body_pos_w - clip.body_pos_w).max() > 0.3  # not the clip itself
+    # Hinges follow the reactor's mirror of PD targets, and mirroring twice gives the clip back.
+    np.testing.assert_array_equal(mirrored.joint_angles, mirror_action(torch.as_tensor(clip.joint_angles)).numpy())
+    twice = mirrored.mirrored()
+    np.testing.assert_allclose(twice.body_pos_w, clip.body_pos_w, atol=1e-5)
+    np.testing.assert_allclose(twice.joint_angles, clip.joint_angles, atol=1e-6)
+
+
 def test_clip_file_errors_name_the_file(tmp_path):
     root_pos, root_quat, angles = smooth_motion(persons=1, frames=5)
     with pytest.raises(MotionDataError, match="joint angles must have shape"):

@@ -123,6 +123,31 @@ def test_reset_puts_both_partners_exactly_in_the_reference_state(env):
     assert goal[..., :3].abs().max() < 0.15  # next frame is 1/30 s ahead
 
 
+def test_advance_then_observations_equals_step_and_times_the_physics(env):
+    """The demo job's step (no rewards or terminations) leads to the training step's state and
+    observations, and its physics timer counts the steps inside only."""
+    actions = 0.3 * torch.randn(2, 2, NUM_DOFS, generator=torch.Generator().manual_seed(5))
+    results = []
+    for use_step in (True, False):
+        env.start_clips(torch.tensor([0, 1]), torch.tensor([0.5, 1.0]))
+        with env.sim.time_physics() as physics:
+            for _ in range(2):
+                if use_step:
+                    observations = env.step(actions, auto_reset=False)[0]
+                else:
+                    env.advance(actions)
+                    observations = env.observations()
+        results.append((observations["policy"], env.sim.body_pose_w.clone(), env.clip_time.clone()))
+        assert physics.steps == 2 and physics.seconds() > 0
+    for stepped, advanced in zip(*results):
+        assert torch.equal(stepped, advanced)
+    env.sim.step()  # outside time_physics: not counted
+    assert physics.steps == 2
+    with env.sim.time_physics(), pytest.raises(ValueError, match="already active"):
+        with env.sim.time_physics():
+            pass
+
+
 def test_reference_state_initialisation_skips_frames_where_the_partners_overlap(env):
     overlap = env.reference_partner_overlap()  # (frames,) m
     limit = env.config.max_start_overlap_m

@@ -23,6 +23,16 @@ BODY_NAMES: tuple[str, ...] = (
     "R_Thorax", "R_Shoulder", "R_Elbow", "R_Wrist", "R_Hand",
 )  # fmt: skip
 
+MIRRORED_BODY: tuple[int, ...] = tuple(
+    BODY_NAMES.index({"L_": "R_", "R_": "L_"}[name[:2]] + name[2:]) if name[:2] in ("L_", "R_") else index
+    for index, name in enumerate(BODY_NAMES)
+)
+"""the body each body becomes in the left-right mirror image (L_* <-> R_*, central bodies stay)"""
+MIRRORED_HINGE_SIGN: tuple[float, float, float] = (-1.0, 1.0, -1.0)
+"""A mirror across the x-z plane (y negated) turns a body's hinges Rx(a) Ry(b) Rz(c) into
+Rx(-a) Ry(b) Rz(-c) of its twin: the body frames are aligned with the root's at rest, and the
+right side's joint ranges mirror the left's."""
+
 PARENT_INDICES: tuple[int, ...] = (-1, 0, 1, 2, 3, 0, 5, 6, 7, 0, 9, 10, 11, 12, 11, 14, 15, 16, 17, 11, 19, 20, 21, 22)
 
 # Offset of each body's origin from its parent's origin, in the parent frame at rest (metres).

@@ -89,14 +89,7 @@ def state_positions(state: torch.Tensor) -> torch.Tensor:
     return state[..., : 3 * sk.NUM_BODIES].unflatten(-1, (sk.NUM_BODIES, 3))
 
 
-def _mirror_permutation() -> list[int]:
-    names = sk.BODY_NAMES
-    swapped = {"L_": "R_", "R_": "L_"}
-    return [names.index(swapped[n[:2]] + n[2:]) if n[:2] in swapped else i for i, n in enumerate(names)]
-
-
-MIRRORED_BODY = _mirror_permutation()
-"""the body each body becomes in the left-right mirror image (L_* <-> R_*, central bodies stay)"""
+_MIRRORED_BODY = list(sk.MIRRORED_BODY)  # a list: Torch reads a tuple index as one index per dimension
 
 
 def mirror_state(state: torch.Tensor) -> torch.Tensor:
@@ -104,7 +97,7 @@ def mirror_state(state: torch.Tensor) -> torch.Tensor:
     in a heading frame (x forward, y left), mirrored across its x-z plane: y negated, left and
     right bodies swapped. Exact for a left-right symmetric humanoid; SMPL's neutral body is
     symmetric to about a centimetre (14 mm at the head, at rest)."""
-    blocks = state.unflatten(-1, (-1, 2, sk.NUM_BODIES, 3))[..., MIRRORED_BODY, :]
+    blocks = state.unflatten(-1, (-1, 2, sk.NUM_BODIES, 3))[..., _MIRRORED_BODY, :]
     sign = torch.tensor([1.0, -1.0, 1.0], dtype=state.dtype, device=state.device)
     return (blocks * sign).flatten(-4)
 
@@ -114,8 +107,8 @@ def mirror_action(action: torch.Tensor) -> torch.Tensor:
     the root's at rest, so mirroring across the x-z plane turns Rx(a) Ry(b) Rz(c) into
     Rx(-a) Ry(b) Rz(-c) of the twin body (as the right side's joint ranges mirror the left's)."""
     hinges = action.unflatten(-1, (sk.NUM_BODIES - 1, 3))
-    twin = [body - 1 for body in MIRRORED_BODY[1:]]  # hinge triples are numbered from body 1
-    sign = torch.tensor([-1.0, 1.0, -1.0], dtype=action.dtype, device=action.device)
+    twin = [body - 1 for body in _MIRRORED_BODY[1:]]  # hinge triples are numbered from body 1
+    sign = torch.tensor(sk.MIRRORED_HINGE_SIGN, dtype=action.dtype, device=action.device)
     return (hinges[..., twin, :] * sign).flatten(-2)
 
 

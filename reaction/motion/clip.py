@@ -145,6 +145,20 @@ class InteractionClip:
             metadata=dict(metadata or {}),
         )
 
+    def mirrored(self) -> InteractionClip:
+        """The clip's left-right mirror image across the world's x-z plane (y negated), every
+        person with left and right swapped: more training data of the same physics for a
+        symmetric humanoid. Built from the mirrored root and hinge angles by the humanoid's
+        kinematics, so it is as reproducible as any clip; SMPL's neutral body is symmetric to about
+        a centimetre, so its bodies lie within that of the mirrored bodies of this clip."""
+        root_quat = self.root_quat_w.astype(np.float64) * np.array([-1.0, 1.0, -1.0, 1.0])  # M R M, M = diag(1, -1, 1)
+        hinges = self.joint_angles.astype(np.float64).reshape(self.num_persons, self.num_frames, sk.NUM_BODIES - 1, 3)
+        twin = [body - 1 for body in sk.MIRRORED_BODY[1:]]  # hinge triples are numbered from body 1
+        angles = (hinges[:, :, twin] * np.array(sk.MIRRORED_HINGE_SIGN)).reshape(self.joint_angles.shape)
+        root_pos = self.root_pos_w.astype(np.float64) * np.array([1.0, -1.0, 1.0])
+        metadata = {**self.metadata, "mirrored_from": self.name}
+        return InteractionClip.from_joint_angles(root_pos, root_quat, angles, self.fps, f"{self.name}_mirrored", metadata, source=self.name)
+
     # ------------------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike, extra_arrays: dict[str, np.ndarray] | None = None) -> Path:
         """Write the clip (compressed npz, written atomically). ``extra_arrays`` ride along under

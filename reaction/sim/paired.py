@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import time
 from dataclasses import dataclass, field
 
 import torch
@@ -175,6 +176,43 @@ def build_pair_builder(config: SimConfig):
     return builder
 
 
+class PhysicsTimer:
+    """Seconds spent in the physics of timed ``PairedSimulation.step`` calls (``time_physics``).
+
+    On a GPU each step records a pair of timing events on the simulation's stream; ``seconds``
+    waits for the device and adds them up (call it once a batch of steps is done, not per step).
+    On the CPU a step's launches run before it returns, so the host clock times them."""
+
+    def __init__(self, stream: wp.Stream | None):
+        self._stream = stream
+        self._events: list[tuple[wp.Event, wp.Event]] = []
+        self._host_s = 0.0
+        self._host_start = 0.0
+        self.steps = 0
+
+    def start(self) -> None:
+        self.steps += 1
+        if self._stream is None:
+            self._host_start = time.perf_counter()
+            return
+        self._events.append((self._stream.record_event(wp.Event(self._stream.device, enable_timing=True)), None))
+
+    def stop(self) -> None:
+        if self._stream is None:
+            self._host_s += time.perf_counter() - self._host_start
+            return
+        begin, _ = self._events[-1]
+        self._events[-1] = (begin, self._stream.record_event(wp.Event(self._stream.device, enable_timing=True)))
+
+    def seconds(self) -> float:
+        """Physics time of the timed steps so far (s); on a GPU this waits for the device."""
+        if self._events:
+            # Folded into a host total, so a long job keeps no more than one batch of events.
+            self._host_s += sum(wp.get_event_elapsed_time(begin, end) for begin, end in self._events) / 1e3
+            self._events.clear()
+        return self._host_s
+
+
 class PairedSimulation:
     """N worlds x (actor, reactor), stepped at control rate with PD targets from one tensor."""
 
@@ -239,6 +277,7 @@ class PairedSimulation:
         self.graph = None
         self._warp_stream = wp.get_stream(self.device) if self.device.is_cuda else None
         self._capture_stream = None  # the Warp view of Torch's stream while record_graph records
+        self._physics_timer: PhysicsTimer | None = None  # set inside time_physics
         if self.device.is_cuda and config.use_cuda_graph:
             self._capture()
             self.reset_worlds(torch.arange(self.num_worlds, device=self.torch_device), **self.default_reset_state())
@@ -380,12 +419,29 @@ class PairedSimulation:
             self._check_tensor("pd_target", pd_target, (self.num_worlds, HUMANOIDS_PER_WORLD, sk.NUM_DOFS))
             self.pd_target.copy_(pd_target)
         with self._warp_scope(), wp.ScopedDevice(self.device):
+            if self._physics_timer is not None:
+                self._physics_timer.start()
             if self.graph is not None:
                 wp.capture_launch(self.graph)
             else:
                 self._substeps()
+            if self._physics_timer is not None:
+                self._physics_timer.stop()
         if self._uses_mujoco_c:
             self.joint_torque.view(-1).copy_(torch.from_numpy(self.solver.mj_data.actuator_force))
+
+    @contextlib.contextmanager
+    def time_physics(self):
+        """Time the physics of every ``step`` inside (its substeps, not the work around them) and
+        yield the ``PhysicsTimer``: how much of an environment's step the solver takes. On a GPU
+        the times come from events on the simulation's stream, so timing adds no host waits."""
+        if self._physics_timer is not None:
+            raise SimulationInputError("time_physics is already active on this simulation")
+        self._physics_timer = PhysicsTimer(self._warp_stream)
+        try:
+            yield self._physics_timer
+        finally:
+            self._physics_timer = None
 
     @contextlib.contextmanager
     def record_graph(self, graph: torch.cuda.CUDAGraph):

@@ -61,7 +61,9 @@ def generate_demos_rl(
     (arguments as ``generate_demos``; ``stop_after_chunks`` ends early as a kill would). ``timings``,
     if given, accumulates where the wall time went (seconds): setup_s (tracker, environment),
     simulate_s (the chunks' steps on the device), to_host_s (their arrays copied to the host) and
-    writer_wait_s (waiting for the writer thread to finish the previous chunk). ``on_step``, if
+    writer_wait_s (waiting for the writer thread to finish the previous chunk); inside simulate_s,
+    physics_s is the solver's own time (``PairedSimulation.time_physics``) over
+    simulated_pair_steps (worlds x control steps, a chunk's idle worlds included). ``on_step``, if
     given, is called after every control step of every chunk (a profiler's step, say)."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
@@ -85,7 +87,7 @@ def generate_demos_rl(
         writer.close()
         return writer
     timings = {} if timings is None else timings
-    for key in ("setup_s", "simulate_s", "to_host_s", "writer_wait_s"):
+    for key in ("setup_s", "simulate_s", "physics_s", "to_host_s", "writer_wait_s", "simulated_pair_steps"):
         timings.setdefault(key, 0.0)
     setup_start = time.perf_counter()
     worlds = min(num_worlds, len(attempts))
@@ -157,9 +159,27 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, act
     generator = torch.Generator(device=device).manual_seed(seed)
     times = torch.as_tensor([f / clips[c].fps for c, f in zip(clip_ids, first)], dtype=torch.float32, device=device)
     obs = env.start_clips(torch.as_tensor(clip_ids, device=device), times)
-    sim = env.sim
     buffers = {name: [] for name in RECORDED}
     distance = [torch.zeros(worlds, 2, device=device)]
+    with env.sim.time_physics() as physics:
+        _step_chunk(env, vec_env, actor, std, obs, steps, frames_left, action_noise, threshold_m, generator, buffers, distance, on_step)
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)  # once per chunk: the device's share of the time ends here
+    copy_start = time.perf_counter()
+    timings["simulate_s"] += copy_start - simulate_start
+    timings["physics_s"] += physics.seconds()
+    timings["simulated_pair_steps"] += physics.steps * worlds
+    arrays = {name: torch.stack(values).cpu().numpy() for name, values in buffers.items()}
+    arrays["distance"] = torch.stack(distance).cpu().numpy()
+    timings["to_host_s"] += time.perf_counter() - copy_start
+    return arrays
+
+
+def _step_chunk(env, vec_env, actor, std, obs, steps, frames_left, action_noise, threshold_m, generator, buffers, distance, on_step) -> None:
+    """Up to ``steps`` control steps from observations ``obs``: each appends the state before it,
+    its PD targets and contact forces to ``buffers``, and the partners' distance to the reference
+    after it to ``distance``; ends early once every world has left the reference or its clip."""
+    device, sim, worlds = env.device, env.sim, env.num_worlds
     left_reference = torch.zeros(worlds, dtype=torch.bool, device=device)
     success_bodies = device_indices(tuple(SUCCESS_BODIES), device)
     for step in range(steps):  # over time
@@ -169,7 +189,8 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, act
             buffers[name].append(value.clone())
         mean = actor(vec_env.flatten_observations(obs)).view(worlds, 2, -1)
         noise = torch.randn(mean.shape, generator=generator, device=device)
-        obs, *_ = env.step(mean + action_noise * std * noise, auto_reset=False)
+        env.advance(mean + action_noise * std * noise)  # the job scores itself: no rewards or terminations
+        obs = env.observations()
         buffers["pd_targets"].append(sim.pd_target.clone())
         # Forces are kept on the device in their stored precision (a chunk holds T x W of them).
         for name in CONTACT_ARRAYS:
@@ -181,14 +202,6 @@ def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, act
             on_step()
         if (step + 1) % STOP_CHECK_STEPS == 0 and bool((left_reference | (step + 2 >= frames_left)).all()):
             break
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)  # once per chunk: the device's share of the time ends here
-    copy_start = time.perf_counter()
-    timings["simulate_s"] += copy_start - simulate_start
-    arrays = {name: torch.stack(values).cpu().numpy() for name, values in buffers.items()}
-    arrays["distance"] = torch.stack(distance).cpu().numpy()
-    timings["to_host_s"] += time.perf_counter() - copy_start
-    return arrays
 
 
 def _kept_items(clip: InteractionClip, attempt: int, first: int, arrays: dict[str, np.ndarray], config: DemoJobConfig) -> list[DemoItem]:

@@ -38,6 +38,9 @@ class TrainingConfig:
     motions: tuple[Path, ...] = ()
     """canonical clip files or folders; the built-in interactions are added unless --no-builtin"""
     builtin: bool = True
+    mirror: bool = False
+    """also train on every clip's left-right mirror image (``InteractionClip.mirrored``): twice the
+    motions, the same physics for the near-symmetric humanoid"""
     num_envs: int = 4
     """humanoids (rsl-rl envs); worlds = num_envs / 2"""
     device: str = "cpu"
@@ -116,6 +119,8 @@ def train_tracker(args: TrainingConfig) -> int:
     rank, _ = _rank()
     torch.manual_seed(args.seed + rank)  # ranks explore differently; rsl-rl syncs the weights
     clips = load_clips(args.motions, args.builtin)
+    if args.mirror:
+        clips += [clip.mirrored() for clip in clips]
     log_dir = str(args.out) if rank == 0 else None
     resumed = read_checkpoint(args.resume) if args.resume is not None else None
     ppo_history, step_size_changed = [], False
