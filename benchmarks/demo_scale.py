@@ -12,7 +12,7 @@ simulation stepping the same worlds with the tracking task's settings on the sam
 written, the peak GPU memory and where the time went (setup, simulation, copies to the host,
 waiting for the writer). Inside the simulation, the solver's own time is timed on the device, which
 gives the solver's rate on the job's own workload beside the bare rate on standing humanoids. The
-JSON is rewritten after every chunk, so a killed run leaves its rate so far.
+JSON is rewritten after every ``num_worlds`` attempts, so a killed run leaves its rate so far.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class DemoScaleArgs:
     control steps of the job, after ``profile_after_steps``: how the step's time splits between the
     solver's kernels and the tracker's Torch work"""
     profile_after_steps: int = 1500
-    """control steps (of all chunks) before the profiled ones: mid-job, worlds in motion"""
+    """control steps before the profiled ones: mid-job, worlds in motion"""
 
 
 def synthetic_clips(count: int, min_s: float, max_s: float, seed: int = 0) -> list:

@@ -209,12 +209,15 @@ class PairedMotionEnv:
         )
         self.actions = torch.where(world_mask[:, None, None], torch.zeros_like(self.actions), self.actions)
 
-    def start_clips(self, clip_ids: torch.Tensor, times_s: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Evaluation: put world w at clip ``clip_ids[w]``, time ``times_s[w]`` (default 0)."""
-        self.clip_ids = clip_ids.to(self.device, torch.long)
-        self.clip_time = torch.zeros(self.num_worlds, device=self.device) if times_s is None else times_s.to(self.device)
-        self.episode_steps.zero_()
-        self._place_at_reference(torch.ones(self.num_worlds, dtype=torch.bool, device=self.device))
+    def start_clips(self, clip_ids: torch.Tensor, times_s: torch.Tensor | None = None, world_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Evaluation: put world w at clip ``clip_ids[w]``, time ``times_s[w]`` (default 0), for
+        every world or those in ``world_mask`` (W,) bool (the others keep their clip, time and state)."""
+        mask = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device) if world_mask is None else world_mask.to(self.device)
+        times = torch.zeros(self.num_worlds, device=self.device) if times_s is None else times_s.to(self.device, self.clip_time.dtype)
+        self.clip_ids = torch.where(mask, clip_ids.to(self.device, torch.long), self.clip_ids)
+        self.clip_time = torch.where(mask, times, self.clip_time)
+        self.episode_steps = torch.where(mask, torch.zeros_like(self.episode_steps), self.episode_steps)
+        self._place_at_reference(mask)
         return self.observations()
 
     # ------------------------------------------------------------------------------------------

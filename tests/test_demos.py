@@ -269,7 +269,7 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     assert (clip, 0) in by_attempt and (clip, 1) in by_attempt, sorted(by_attempt)
     assert not np.array_equal(by_attempt[(clip, 0)]["pd_targets"], by_attempt[(clip, 1)]["pd_targets"])
     _assert_contact_forces_are_physical(by_attempt[(clip, 0)])
-    run(tmp_path / "killed", stop_after_chunks=1)  # 4 attempts in chunks of 3: killed after the first
+    run(tmp_path / "killed", stop_after_attempts=2)  # 4 attempts in 3 worlds: killed after two were written
     run(tmp_path / "killed")
     assert _checksums(tmp_path / "killed") == _checksums(tmp_path / "whole")
     with pytest.raises(ValueError, match="not a readable tracker checkpoint"):
@@ -300,12 +300,15 @@ def test_staggered_rl_attempts_start_inside_the_clip_at_its_reference_state(tmp_
         generate_demos_rl(short_clips, tmp_path / "staggered", config, checkpoint, "cpu", num_worlds=4)
 
 
-def test_a_chunk_that_stops_once_every_world_is_off_keeps_what_a_full_chunk_keeps(tmp_path, short_clips, monkeypatch):
+def test_refilling_a_world_when_its_attempt_fails_keeps_what_running_it_to_the_end_keeps(tmp_path, short_clips, monkeypatch):
+    """Checked every step, a world takes the next attempt as soon as its own leaves the reference;
+    checked only once every world's clip has ended, every attempt runs to its end. Either way each attempt draws its own
+    noise from a reset world, so the datasets are the same."""
     from tasks.tracking import rl_demos
     from tasks.tracking.demos import DemoJobConfig
 
     checkpoint = ROOT / "assets" / "tracker" / "in_progress" / "tracker.pt"
-    # A tight threshold: attempts leave the reference within the clip, so the chunk can stop early.
+    # A tight threshold: attempts leave the reference within the clip, so they can end early.
     config = DemoJobConfig(attempts=2, threshold_m=0.02, min_window_s=0.0, margin_s=0.0, shard_steps=20)
     recorded_steps = []
     kept_items = rl_demos._kept_items
@@ -317,9 +320,9 @@ def test_a_chunk_that_stops_once_every_world_is_off_keeps_what_a_full_chunk_keep
     monkeypatch.setattr(rl_demos, "_kept_items", counting)
     for name, check_every in (("full", 10_000), ("early", 1)):
         monkeypatch.setattr(rl_demos, "STOP_CHECK_STEPS", check_every)
-        rl_demos.generate_demos_rl(short_clips, tmp_path / name, config, checkpoint, "cpu", num_worlds=4)
+        rl_demos.generate_demos_rl(short_clips, tmp_path / name, config, checkpoint, "cpu", num_worlds=2)  # 4 attempts: worlds are refilled
     full, early = recorded_steps[: len(recorded_steps) // 2], recorded_steps[len(recorded_steps) // 2 :]
-    assert min(early) < min(full), "the chunk never stopped early"
+    assert min(early) < min(full), "no attempt ended early"
     assert list(DemoDataset(tmp_path / "early").items()) and _checksums(tmp_path / "early") == _checksums(tmp_path / "full")
 
 

@@ -1,17 +1,21 @@
 """Demonstrations from the RL tracker: many (clip, attempt) pairs at once, one per world.
 
-The (clip, attempt) pairs of the job, ordered by how many frames each attempt covers, are cut into
-chunks of ``num_worlds``; a chunk runs in one batched rollout of the tracker from every attempt's
-start frame (the last chunk fills its spare worlds with repeats whose results are dropped). Attempts differ by the policy's
-exploration: each action is the actor's mean plus ``action_noise`` times its learned std times a
-Gaussian draw, from a generator seeded by the job seed and the chunk, so a chunk rerun after a
-kill reproduces itself and its shards. An attempt starts from a reference frame, not perturbed:
-the clip's first, or with ``staggered_starts`` attempt a of A starts a/A of the way into the clip
-(leaving room for the shortest kept window), so that a tracker that holds a pair for a second or
-two still yields demonstrations from the whole clip. What is kept follows ``kept_window`` as for
-the sampling tracker, and every kept item records the simulated states before each step, the
-PD targets applied at it and the partner and ground contact forces during it. A chunk stops once
-every world in it has left the reference or reached its clip's end: nothing later could be kept.
+Every world tracks one (clip, attempt) pair, both partners together, from the attempt's start
+frame; once an attempt is over (its clip has ended, or a partner has left the reference, after which
+nothing more of it could be kept) its world is reset to the next attempt of the queue. The queue is
+the job's attempts ordered by the frames each covers, and the attempts are written in that order,
+whatever order they end in. Worlds are checked every ``STOP_CHECK_STEPS`` control steps (each
+check waits for the device and brings the recorded steps to the host), so an attempt may run a few
+steps past its end; those are dropped. Attempts differ by the policy's exploration: each action is
+the actor's mean plus ``action_noise`` times its learned std times a Gaussian draw from the
+attempt's own generator, seeded by the job seed and the attempt's place in the job, so an attempt
+is the same whatever world it runs in and whatever ran beside it (a reset clears the solver's warm
+start), and a job rerun after a kill reproduces its shards. An attempt starts from a reference
+frame, not perturbed: the clip's first, or with ``staggered_starts`` attempt a of A starts a/A of
+the way into the clip (leaving room for the shortest kept window), so that a tracker that holds a
+pair for a second or two still yields demonstrations from the whole clip. What is kept follows
+``kept_window`` as for the sampling tracker, and every kept item records the simulated states
+before each step, the PD targets applied at it and the partner and ground contact forces during it.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -50,7 +55,7 @@ def generate_demos_rl(
     num_worlds: int = 64,
     action_noise: float = 1.0,
     progress: Callable[[str, int], None] | None = None,
-    stop_after_chunks: int | None = None,
+    stop_after_attempts: int | None = None,
     rank: int = 0,
     world_size: int = 1,
     staggered_starts: bool = False,
@@ -58,75 +63,81 @@ def generate_demos_rl(
     on_step: Callable[[], None] | None = None,
 ) -> DemoWriter:
     """Track every (clip, attempt) not yet in ``out`` with the RL tracker and write what it keeps
-    (arguments as ``generate_demos``; ``stop_after_chunks`` ends early as a kill would). ``timings``,
-    if given, accumulates where the wall time went (seconds): setup_s (tracker, environment),
-    simulate_s (the chunks' steps on the device), to_host_s (their arrays copied to the host) and
-    writer_wait_s (waiting for the writer thread to finish the previous chunk); inside simulate_s,
-    physics_s is the solver's own time (``PairedSimulation.time_physics``) over
-    simulated_pair_steps (worlds x control steps, a chunk's idle worlds included). ``on_step``, if
-    given, is called after every control step of every chunk (a profiler's step, say)."""
+    (arguments as ``generate_demos``; ``stop_after_attempts`` ends early, as a kill would, once
+    that many attempts have been handed to the writer). ``timings``, if given, accumulates where
+    the wall time went (seconds): setup_s (tracker, environment), simulate_s (the control steps and
+    resets on the device), to_host_s (recorded steps copied to the host at the checks) and
+    writer_wait_s (waiting for the writer thread); inside simulate_s, physics_s is the solver's own
+    time (``PairedSimulation.time_physics``) over simulated_pair_steps (worlds x control steps,
+    steps past an attempt's end and idle worlds at the job's end included). ``on_step``, if given, is
+    called after every control step (a profiler's step, say)."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
         raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
     saved = read_checkpoint(checkpoint)  # refuses a file of another format with a clear error
+    # "exploration": how attempts draw their noise; datasets of the earlier per-chunk draws are another job.
     job = {"job": dataclasses.asdict(config), "tracker_source": "rl", "action_noise": action_noise, "num_worlds": num_worlds,
-           "fps": clips[0].fps if clips else 30.0, **({"staggered_starts": True} if staggered_starts else {})}  # fmt: skip
+           "exploration": "per-attempt", "fps": clips[0].fps if clips else 30.0, **({"staggered_starts": True} if staggered_starts else {})}  # fmt: skip
     if world_size > 1:
         job["partition"] = {"rank": rank, "world_size": world_size}
         clips, out = clips[rank::world_size], Path(out) / RANK_FOLDER.format(rank)
     writer = DemoWriter(out, job, rl_tracker_identity(checkpoint), [clip.name for clip in clips], config.shard_steps)
     done = writer.attempts_done()
-    # Attempts of similar length share a chunk: a chunk runs as long as its longest attempt, so
-    # mixing 3 s and 10 s clips would leave a third of the worlds idle. The order is fixed by the clips alone.
     starts = [[start_frame(clip, a, config, staggered_starts) for a in range(config.attempts)] for clip in clips]
+    # Long attempts first would leave the job's end to them alone; short ones first leave it to
+    # the longest, which also end together. The order is fixed by the clips alone.
     attempts = sorted(((c, a) for c in range(len(clips)) for a in range(config.attempts)),
                       key=lambda pair: (clips[pair[0]].num_frames - starts[pair[0]][pair[1]], pair))  # fmt: skip
-    chunks = [attempts[i : i + num_worlds] for i in range(0, len(attempts), num_worlds)]
-    todo = [(i, chunk) for i, chunk in enumerate(chunks) if not all(f"{clips[c].name}#{a}" in done for c, a in chunk)]
-    if not todo:
+    queue = [
+        _Attempt(c, a, f"{clips[c].name}#{a}", starts[c][a], clips[c].num_frames - 1 - starts[c][a], config.seed * 1_000_003 + order)
+        for order, (c, a) in enumerate(attempts)
+        if f"{clips[c].name}#{a}" not in done
+    ]  # fmt: skip
+    if not queue:
         writer.close()
         return writer
     timings = {} if timings is None else timings
     for key in ("setup_s", "simulate_s", "physics_s", "to_host_s", "writer_wait_s", "simulated_pair_steps"):
         timings.setdefault(key, 0.0)
     setup_start = time.perf_counter()
-    worlds = min(num_worlds, len(attempts))
+    worlds = min(num_worlds, len(queue))
     loaded = load_tracker(checkpoint, clips, worlds, device, random_start=False, hard_motion_sampling=False)
-    env, vec_env, actor = loaded.env, loaded.vec_env, loaded.actor
     std_key = next(k for k in saved["actor_state_dict"] if k.startswith("distribution.") and "std" in k)
-    std = saved["actor_state_dict"][std_key].float().to(env.device)
+    std = saved["actor_state_dict"][std_key].float().to(loaded.env.device)
     std = std.exp() if "log_std" in std_key else std
+    rollout = _RefillingRollout(loaded.env, loaded.vec_env, loaded.actor, std, clips, action_noise, config.threshold_m, timings, on_step)
     timings["setup_s"] += time.perf_counter() - setup_start
 
-    def keep(chunk, recorded) -> None:
-        for world, (c, a) in enumerate(chunk):  # in the job's order
-            key = f"{clips[c].name}#{a}"
-            if key in done:
-                continue
-            items = _kept_items(clips[c], a, starts[c][a], {k: v[:, world] for k, v in recorded.items()}, config)
-            writer.add_attempt(key, items)
-            if progress is not None:
-                progress(key, len(items))
+    def keep(attempt: _Attempt, recorded: dict[str, np.ndarray]) -> None:
+        items = _kept_items(clips[attempt.clip], attempt.attempt, attempt.first_frame, recorded, config)
+        writer.add_attempt(attempt.key, items)
+        if progress is not None:
+            progress(attempt.key, len(items))
 
-    # One writer thread: a chunk's items are cut, checked, hashed and written while the next chunk
-    # simulates, so the device does not wait for the disk. Chunks are written in order, so the
-    # shards are those of a job without the thread.
+    # One writer thread: attempts are cut, checked, hashed and written while the device steps on.
+    # They are handed over in the queue's order, so the shards are those of a job without the thread;
+    # at most ``worlds`` wait for it, which bounds the host memory they hold.
     with ThreadPoolExecutor(max_workers=1) as background:
-        pending = None
-        for ran, (chunk_index, chunk) in enumerate(todo):
-            if stop_after_chunks is not None and ran == stop_after_chunks:
-                break
-            chunk_starts = [starts[c][a] for c, a in chunk]
-            recorded = _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, config.threshold_m,
-                                  config.seed * 1_000_003 + chunk_index, timings, on_step)  # fmt: skip
+        writing: deque = deque()
+
+        def collect(limit: int) -> None:
             wait_start = time.perf_counter()
-            if pending is not None:
-                pending.result()  # raises what the writer raised
+            while writing and (writing[0].done() or len(writing) > limit):
+                writing.popleft().result()  # raises what the writer raised
             timings["writer_wait_s"] += time.perf_counter() - wait_start
-            pending = background.submit(keep, chunk, recorded)
-        if pending is not None:
-            pending.result()
-    if stop_after_chunks is None or len(todo) <= stop_after_chunks:
+
+        finished: dict[int, tuple[_Attempt, dict[str, np.ndarray]]] = {}
+        handed = 0
+        for order, attempt, recorded in rollout.run(queue):
+            finished[order] = (attempt, recorded)
+            while handed in finished and (stop_after_attempts is None or handed < stop_after_attempts):
+                writing.append(background.submit(keep, *finished.pop(handed)))
+                handed += 1
+                collect(worlds)
+            if stop_after_attempts is not None and handed >= stop_after_attempts:
+                break
+        collect(0)
+    if handed == len(queue):
         writer.close()
     return writer
 
@@ -141,67 +152,138 @@ def start_frame(clip: InteractionClip, attempt: int, config: DemoJobConfig, stag
 
 
 STOP_CHECK_STEPS = 15
-"""steps between the chunk's checks whether every world is done (each check waits for the device)"""
+"""control steps between the checks for attempts that are over (each check waits for the device)"""
 
 
-@torch.inference_mode()
-def _run_chunk(env, vec_env, actor, std, clips, chunk, chunk_starts, worlds, action_noise, threshold_m, seed, timings, on_step=None) -> dict[str, np.ndarray]:
-    """Arrays (T, W, ...) of one chunk's batched rollout; states before each step, the PD targets
-    applied at it, the contact forces during it, and the per-frame distance to the reference
-    (T + 1, W, 2). T is the longest attempt's steps, or fewer once every world has left the
-    reference or ended its clip."""
-    device = env.device
-    simulate_start = time.perf_counter()
-    clip_ids = [c for c, _ in chunk] + [chunk[-1][0]] * (worlds - len(chunk))
-    first = list(chunk_starts) + [chunk_starts[-1]] * (worlds - len(chunk))
-    frames_left = torch.as_tensor([clips[c].num_frames - f for c, f in zip(clip_ids, first)], device=device)
-    steps = int(frames_left.max()) - 1
-    generator = torch.Generator(device=device).manual_seed(seed)
-    times = torch.as_tensor([f / clips[c].fps for c, f in zip(clip_ids, first)], dtype=torch.float32, device=device)
-    obs = env.start_clips(torch.as_tensor(clip_ids, device=device), times)
-    buffers = {name: [] for name in RECORDED}
-    distance = [torch.zeros(worlds, 2, device=device)]
-    with env.sim.time_physics() as physics:
-        _step_chunk(env, vec_env, actor, std, obs, steps, frames_left, action_noise, threshold_m, generator, buffers, distance, on_step)
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)  # once per chunk: the device's share of the time ends here
-    copy_start = time.perf_counter()
-    timings["simulate_s"] += copy_start - simulate_start
-    timings["physics_s"] += physics.seconds()
-    timings["simulated_pair_steps"] += physics.steps * worlds
-    arrays = {name: torch.stack(values).cpu().numpy() for name, values in buffers.items()}
-    arrays["distance"] = torch.stack(distance).cpu().numpy()
-    timings["to_host_s"] += time.perf_counter() - copy_start
-    return arrays
+@dataclasses.dataclass(frozen=True)
+class _Attempt:
+    clip: int
+    attempt: int
+    key: str
+    first_frame: int
+    steps: int
+    """control steps from the start frame to the clip's last frame"""
+    seed: int
+    """of the attempt's own noise generator"""
 
 
-def _step_chunk(env, vec_env, actor, std, obs, steps, frames_left, action_noise, threshold_m, generator, buffers, distance, on_step) -> None:
-    """Up to ``steps`` control steps from observations ``obs``: each appends the state before it,
-    its PD targets and contact forces to ``buffers``, and the partners' distance to the reference
-    after it to ``distance``; ends early once every world has left the reference or its clip."""
-    device, sim, worlds = env.device, env.sim, env.num_worlds
-    left_reference = torch.zeros(worlds, dtype=torch.bool, device=device)
-    success_bodies = device_indices(tuple(SUCCESS_BODIES), device)
-    for step in range(steps):  # over time
+class _RefillingRollout:
+    """The tracker stepping every world at once, each world's attempt replaced by the next one of
+    the queue at the first check after it is over. What a world records goes into its row of
+    device buffers (W, steps, ...) at the attempt's own step, so a check copies the rows of the
+    attempts that are over to the host in one transfer per array."""
+
+    def __init__(self, env, vec_env, actor, std, clips, action_noise, threshold_m, timings, on_step):
+        self.env, self.vec_env, self.actor, self.std, self.clips = env, vec_env, actor, std, clips
+        self.action_noise, self.threshold_m, self.timings, self.on_step = action_noise, threshold_m, timings, on_step
+        self.success_bodies = device_indices(tuple(SUCCESS_BODIES), env.device)
+
+    @torch.inference_mode()
+    def run(self, queue: list[_Attempt]):
+        """Yield (place in ``queue``, attempt, recorded arrays) as attempts end, in any order.
+        Arrays [i] belong to frame first_frame + i: the states before each step, its PD targets
+        and contact forces (T, H, ...), and the distance to the reference (T + 1, H), T the steps
+        the attempt ran before it was over."""
+        env, sim, device = self.env, self.env.sim, self.env.device
+        worlds = env.num_worlds
+        simulate_start = time.perf_counter()
+        # One slot past the longest attempt: where steps past an attempt's end (until the next
+        # check) write, never read.
+        self.horizon = max(attempt.steps for attempt in queue) + 1
+        self.noise = torch.zeros(worlds, self.horizon, 2, self.std.shape[-1], device=device)  # each attempt's own draws
+        self.buffers: dict[str, torch.Tensor] = {}  # (W, horizon, ...) per recorded array, made at the first step
+        self.distance = torch.zeros(worlds, self.horizon + 1, 2, device=device)
+        self.attempt_step = torch.zeros(worlds, dtype=torch.long, device=device)
+        self.world_ids = torch.arange(worlds, device=device)
+        self.left_reference = torch.zeros(worlds, dtype=torch.bool, device=device)
+        holding: list[tuple[int, _Attempt, int] | None] = [None] * worlds  # (place in queue, attempt, global step it began)
+        next_in_queue, step = 0, 0
+        with sim.time_physics() as physics:
+            while True:
+                over = [w for w, held in enumerate(holding) if held is None or step - held[2] >= held[1].steps]
+                if step % STOP_CHECK_STEPS == 0 or len(over) == worlds:
+                    # A check: hand over the attempts that are over, start the next ones in their worlds.
+                    self.timings["simulate_s"] += time.perf_counter() - simulate_start
+                    copy_start = time.perf_counter()
+                    left = self.left_reference.cpu().numpy()
+                    ended = [w for w, held in enumerate(holding) if held is not None and (step - held[2] >= held[1].steps or left[w])]
+                    lengths = [min(step - holding[w][2], holding[w][1].steps) for w in ended]
+                    recorded = self._to_host(ended, lengths)
+                    self.timings["to_host_s"] += time.perf_counter() - copy_start
+                    simulate_start = time.perf_counter()
+                    for w, arrays in zip(ended, recorded):
+                        order, attempt, _ = holding[w]
+                        holding[w] = None
+                        yield order, attempt, arrays
+                    idle = [w for w, held in enumerate(holding) if held is None]
+                    refill = idle[: len(queue) - next_in_queue]
+                    for w in refill:
+                        holding[w] = (next_in_queue, queue[next_in_queue], step)
+                        next_in_queue += 1
+                    if all(held is None for held in holding):
+                        break
+                    if refill:
+                        self._start(refill, [holding[w][1] for w in refill])
+                self._step()
+                step += 1
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        self.timings["simulate_s"] += time.perf_counter() - simulate_start
+        self.timings["physics_s"] += physics.seconds()
+        self.timings["simulated_pair_steps"] += physics.steps * worlds
+
+    def _start(self, worlds: list[int], attempts: list[_Attempt]) -> None:
+        env, device = self.env, self.env.device
+        ids = torch.as_tensor(worlds, device=device)
+        mask = torch.zeros(env.num_worlds, dtype=torch.bool, device=device)
+        mask[ids] = True
+        clip_ids = env.clip_ids.clone()
+        clip_ids[ids] = torch.as_tensor([a.clip for a in attempts], device=device)
+        times = env.clip_time.clone()
+        times[ids] = torch.as_tensor([a.first_frame / self.clips[a.clip].fps for a in attempts], dtype=times.dtype, device=device)
+        self.obs = env.start_clips(clip_ids, times, world_mask=mask)
+        for world, attempt in zip(worlds, attempts):  # one draw per attempt: its noise does not depend on its world
+            generator = torch.Generator(device=device).manual_seed(attempt.seed)
+            self.noise[world, : attempt.steps] = torch.randn((attempt.steps, *self.noise.shape[2:]), generator=generator, device=device)
+        self.attempt_step[ids] = 0
+        self.left_reference[ids] = False
+        self.distance[ids, 0] = 0.0  # the attempt starts on its reference
+
+    def _record(self, name: str, value: torch.Tensor, slot: torch.Tensor) -> None:
+        if name not in self.buffers:
+            self.buffers[name] = torch.zeros((self.env.num_worlds, self.horizon, *value.shape[1:]), dtype=value.dtype, device=value.device)
+        self.buffers[name][self.world_ids, slot] = value
+
+    def _step(self) -> None:
+        env, sim = self.env, self.env.sim
+        slot = self.attempt_step.clamp(max=self.horizon - 1)
         state = {"root_pos_w": sim.root_pos_w, "root_quat_w": sim.root_quat_w, "root_lin_vel_w": sim.body_lin_vel_w[:, :, 0],
                  "root_ang_vel_w": sim.body_ang_vel_w[:, :, 0], "joint_angles": sim.joint_angles, "joint_velocities": sim.joint_velocities}  # fmt: skip
         for name, value in state.items():
-            buffers[name].append(value.clone())
-        mean = actor(vec_env.flatten_observations(obs)).view(worlds, 2, -1)
-        noise = torch.randn(mean.shape, generator=generator, device=device)
-        env.advance(mean + action_noise * std * noise)  # the job scores itself: no rewards or terminations
-        obs = env.observations()
-        buffers["pd_targets"].append(sim.pd_target.clone())
-        # Forces are kept on the device in their stored precision (a chunk holds T x W of them).
+            self._record(name, value, slot)
+        mean = self.actor(self.vec_env.flatten_observations(self.obs)).view(env.num_worlds, 2, -1)
+        env.advance(mean + self.action_noise * self.std * self.noise[self.world_ids, slot])  # the job scores itself: no rewards or terminations
+        self.obs = env.observations()
+        self._record("pd_targets", sim.pd_target, slot)
+        # Forces are kept on the device in their stored precision.
         for name in CONTACT_ARRAYS:
-            buffers[name].append(getattr(sim, name).clamp(-FORCE_LIMIT_N, FORCE_LIMIT_N).half())
-        error = (sim.body_pos_w - env.reference(0).body_pos_w)[:, :, success_bodies].norm(dim=-1).mean(-1)
-        distance.append(error)
-        left_reference |= (error >= threshold_m).any(-1)
-        if on_step is not None:
-            on_step()
-        if (step + 1) % STOP_CHECK_STEPS == 0 and bool((left_reference | (step + 2 >= frames_left)).all()):
-            break
+            self._record(name, getattr(sim, name).clamp(-FORCE_LIMIT_N, FORCE_LIMIT_N).half(), slot)
+        error = (sim.body_pos_w - env.reference(0).body_pos_w)[:, :, self.success_bodies].norm(dim=-1).mean(-1)
+        self.distance[self.world_ids, slot + 1] = error
+        self.left_reference |= (error >= self.threshold_m).any(-1)
+        self.attempt_step += 1
+        if self.on_step is not None:
+            self.on_step()
+
+    def _to_host(self, worlds: list[int], lengths: list[int]) -> list[dict[str, np.ndarray]]:
+        """The recorded arrays of the attempts in ``worlds`` that ran ``lengths`` steps."""
+        if not worlds:
+            return []
+        ids = torch.as_tensor(worlds, device=self.env.device)
+        longest = max(lengths)
+        rows = {name: values[ids, :longest].cpu().numpy() for name, values in self.buffers.items()}
+        rows["distance"] = self.distance[ids, : longest + 1].cpu().numpy()
+        return [{name: values[i, : length + (name == "distance")] for name, values in rows.items()} for i, length in enumerate(lengths)]
 
 
 def _kept_items(clip: InteractionClip, attempt: int, first: int, arrays: dict[str, np.ndarray], config: DemoJobConfig) -> list[DemoItem]:
