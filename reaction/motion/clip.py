@@ -149,8 +149,8 @@ class InteractionClip:
         """The clip's left-right mirror image across the world's x-z plane (y negated), every
         person with left and right swapped: more training data of the same physics for a
         symmetric humanoid. Built from the mirrored root and hinge angles by the humanoid's
-        kinematics, so it is as reproducible as any clip; SMPL's neutral body is symmetric to about
-        a centimetre, so its bodies lie within that of the mirrored bodies of this clip."""
+        kinematics, so it is as reproducible as any clip; SMPL's neutral body is not exactly
+        symmetric, so its bodies lie within about 2 cm of the mirrored bodies of this clip."""
         root_quat = self.root_quat_w.astype(np.float64) * np.array([-1.0, 1.0, -1.0, 1.0])  # M R M, M = diag(1, -1, 1)
         hinges = self.joint_angles.astype(np.float64).reshape(self.num_persons, self.num_frames, sk.NUM_BODIES - 1, 3)
         twin = [body - 1 for body in sk.MIRRORED_BODY[1:]]  # hinge triples are numbered from body 1

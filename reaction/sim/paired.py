@@ -185,7 +185,7 @@ class PhysicsTimer:
 
     def __init__(self, stream: wp.Stream | None):
         self._stream = stream
-        self._events: list[tuple[wp.Event, wp.Event]] = []
+        self._events: list[tuple[wp.Event, wp.Event | None]] = []  # (start, stop) per timed step
         self._host_s = 0.0
         self._host_start = 0.0
         self.steps = 0
