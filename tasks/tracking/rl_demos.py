@@ -100,7 +100,9 @@ def generate_demos_rl(
     for key in ("setup_s", "simulate_s", "physics_s", "to_host_s", "writer_wait_s", "simulated_pair_steps"):
         timings.setdefault(key, 0.0)
     setup_start = time.perf_counter()
-    worlds = min(num_worlds, len(queue))
+    # Sized by the whole job, not what is left of it: a rerun then steps its attempts in batches of
+    # the same size, and the policy's matrix products round as they did in the uninterrupted run.
+    worlds = min(num_worlds, len(attempts))
     loaded = load_tracker(checkpoint, clips, worlds, device, random_start=False, hard_motion_sampling=False)
     std_key = next(k for k in saved["actor_state_dict"] if k.startswith("distribution.") and "std" in k)
     std = saved["actor_state_dict"][std_key].float().to(loaded.env.device)
@@ -108,15 +110,24 @@ def generate_demos_rl(
     rollout = _RefillingRollout(loaded.env, loaded.vec_env, loaded.actor, std, clips, action_noise, config.threshold_m, timings, on_step)
     timings["setup_s"] += time.perf_counter() - setup_start
 
+    writer_failed = []
+
     def keep(attempt: _Attempt, recorded: dict[str, np.ndarray]) -> None:
-        items = _kept_items(clips[attempt.clip], attempt.attempt, attempt.first_frame, recorded, config)
-        writer.add_attempt(attempt.key, items)
+        if writer_failed:  # what is written stays a prefix of the queue, as a rerun expects
+            return
+        try:
+            items = _kept_items(clips[attempt.clip], attempt.attempt, attempt.first_frame, recorded, config)
+            writer.add_attempt(attempt.key, items)
+        except BaseException:
+            writer_failed.append(attempt.key)
+            raise
         if progress is not None:
             progress(attempt.key, len(items))
 
     # One writer thread: attempts are cut, checked, hashed and written while the device steps on.
-    # They are handed over in the queue's order, so the shards are those of a job without the thread;
-    # at most ``worlds`` wait for it, which bounds the host memory they hold.
+    # They are handed over in the queue's order, so the shards are those of a job without the
+    # thread; at most ``worlds`` wait for it. Attempts that end before an earlier one still running
+    # wait in ``finished`` (host memory: their own rows).
     with ThreadPoolExecutor(max_workers=1) as background:
         writing: deque = deque()
 
@@ -186,7 +197,7 @@ class _RefillingRollout:
         the attempt ran before it was over."""
         env, sim, device = self.env, self.env.sim, self.env.device
         worlds = env.num_worlds
-        simulate_start = time.perf_counter()
+        self.simulate_start = time.perf_counter()
         # One slot past the longest attempt: where steps past an attempt's end (until the next
         # check) write, never read.
         self.horizon = max(attempt.steps for attempt in queue) + 1
@@ -196,41 +207,52 @@ class _RefillingRollout:
         self.attempt_step = torch.zeros(worlds, dtype=torch.long, device=device)
         self.world_ids = torch.arange(worlds, device=device)
         self.left_reference = torch.zeros(worlds, dtype=torch.bool, device=device)
+        with sim.time_physics() as timer:
+            try:
+                yield from self._run(queue, timer)
+            finally:  # also when the consumer stops early (the generator is closed at a yield)
+                if device.type == "cuda":
+                    torch.cuda.synchronize(device)
+                if self.simulate_start is not None:
+                    self.timings["simulate_s"] += time.perf_counter() - self.simulate_start
+                self.timings["physics_s"] += timer.seconds()
+                self.timings["simulated_pair_steps"] += timer.steps * worlds
+
+    def _run(self, queue: list[_Attempt], timer):
+        """The control steps and checks of ``run``; ``timer`` is the simulation's physics timer."""
+        worlds = self.env.num_worlds
         holding: list[tuple[int, _Attempt, int] | None] = [None] * worlds  # (place in queue, attempt, global step it began)
+        clip_end = np.full(worlds, -1)  # the global step at which each world's attempt reaches its clip's end (-1: none)
         next_in_queue, step = 0, 0
-        with sim.time_physics() as physics:
-            while True:
-                over = [w for w, held in enumerate(holding) if held is None or step - held[2] >= held[1].steps]
-                if step % STOP_CHECK_STEPS == 0 or len(over) == worlds:
-                    # A check: hand over the attempts that are over, start the next ones in their worlds.
-                    self.timings["simulate_s"] += time.perf_counter() - simulate_start
-                    copy_start = time.perf_counter()
-                    left = self.left_reference.cpu().numpy()
-                    ended = [w for w, held in enumerate(holding) if held is not None and (step - held[2] >= held[1].steps or left[w])]
-                    lengths = [min(step - holding[w][2], holding[w][1].steps) for w in ended]
-                    recorded = self._to_host(ended, lengths)
-                    self.timings["to_host_s"] += time.perf_counter() - copy_start
-                    simulate_start = time.perf_counter()
-                    for w, arrays in zip(ended, recorded):
-                        order, attempt, _ = holding[w]
-                        holding[w] = None
-                        yield order, attempt, arrays
-                    idle = [w for w, held in enumerate(holding) if held is None]
-                    refill = idle[: len(queue) - next_in_queue]
-                    for w in refill:
-                        holding[w] = (next_in_queue, queue[next_in_queue], step)
-                        next_in_queue += 1
-                    if all(held is None for held in holding):
-                        break
-                    if refill:
-                        self._start(refill, [holding[w][1] for w in refill])
-                self._step()
-                step += 1
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        self.timings["simulate_s"] += time.perf_counter() - simulate_start
-        self.timings["physics_s"] += physics.seconds()
-        self.timings["simulated_pair_steps"] += physics.steps * worlds
+        while True:
+            if step % STOP_CHECK_STEPS == 0 or (clip_end <= step).all():
+                # A check: hand over the attempts that are over, start the next ones in their worlds.
+                copy_start = time.perf_counter()
+                self.timings["simulate_s"] += copy_start - self.simulate_start
+                left = self.left_reference.cpu().numpy()
+                timer.seconds()  # the device has caught up: fold the step events into the total
+                ended = [w for w, held in enumerate(holding) if held is not None and (clip_end[w] <= step or left[w])]
+                lengths = [min(step - holding[w][2], holding[w][1].steps) for w in ended]
+                recorded = self._to_host(ended, lengths)
+                self.timings["to_host_s"] += time.perf_counter() - copy_start
+                self.simulate_start = None  # handing over: the writer's time is not the simulation's
+                for w, arrays in zip(ended, recorded):
+                    order, attempt, _ = holding[w]
+                    holding[w], clip_end[w] = None, -1
+                    yield order, attempt, arrays
+                self.simulate_start = time.perf_counter()
+                idle = [w for w, held in enumerate(holding) if held is None]
+                refill = idle[: len(queue) - next_in_queue]
+                for w in refill:
+                    holding[w] = (next_in_queue, queue[next_in_queue], step)
+                    clip_end[w] = step + queue[next_in_queue].steps
+                    next_in_queue += 1
+                if all(held is None for held in holding):
+                    return
+                if refill:
+                    self._start(refill, [holding[w][1] for w in refill])
+            self._step()
+            step += 1
 
     def _start(self, worlds: list[int], attempts: list[_Attempt]) -> None:
         env, device = self.env, self.env.device
@@ -283,7 +305,8 @@ class _RefillingRollout:
         longest = max(lengths)
         rows = {name: values[ids, :longest].cpu().numpy() for name, values in self.buffers.items()}
         rows["distance"] = self.distance[ids, : longest + 1].cpu().numpy()
-        return [{name: values[i, : length + (name == "distance")] for name, values in rows.items()} for i, length in enumerate(lengths)]
+        # Copies: an attempt waiting to be written keeps its own rows, not the whole batch's.
+        return [{name: values[i, : length + (name == "distance")].copy() for name, values in rows.items()} for i, length in enumerate(lengths)]
 
 
 def _kept_items(clip: InteractionClip, attempt: int, first: int, arrays: dict[str, np.ndarray], config: DemoJobConfig) -> list[DemoItem]:
