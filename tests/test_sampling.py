@@ -69,9 +69,12 @@ def test_window_search_tracks_better_than_plain_reference_pd_and_replays_exactly
     _, plain, _ = tracker.engine.advance(first, reference[None, 1:])
     frames = np.arange(1, clip.num_frames)
     plain_cost = tracker.step_cost(plain[0], np.zeros_like(reference[1:]), clip, frames).sum()
+    split_before = dict(tracker.time_split)
     result = tracker.track(clip)
     assert result.pd_targets.shape == (30, 2, NUM_DOFS) and result.physics.shape[0] == 31
     assert result.cost.sum() < plain_cost
+    # Every part of the search is timed, its start and replay too.
+    assert all(tracker.time_split[part] > split_before[part] for part in tracker.time_split), tracker.time_split
     # The returned states are the replay of the returned targets from the first state.
     _, replay, _ = tracker.engine.advance(first, result.pd_targets[None])
     assert np.array_equal(replay[0], result.physics[1:])

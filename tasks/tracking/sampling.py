@@ -248,8 +248,9 @@ class SamplingTracker:
         self.clips_at_once = clips_at_once
         # Seconds spent so far in drawing the plans, in the rollouts (the simulation, with its
         # copies to the host on the CPU engine), in scoring them and in committing the kept
-        # windows: where a window's time goes.
-        self.time_split = {"sample_s": 0.0, "rollout_s": 0.0, "cost_s": 0.0, "commit_s": 0.0}
+        # windows: where a window's time goes; and per search, in starting it (feed-forward by
+        # inverse dynamics, first state) and in the replay that makes its demonstration.
+        self.time_split = {"sample_s": 0.0, "rollout_s": 0.0, "cost_s": 0.0, "commit_s": 0.0, "start_s": 0.0, "replay_s": 0.0}
         self.config = config
         self.sim_config = dataclasses.replace(sim or SimConfig(num_worlds=1, cpu_solver="mujoco"), device=device)
         engine = engine or ("mujoco" if device == "cpu" else "simulation")
@@ -452,6 +453,7 @@ class SamplingTracker:
             engine = self._inverse_dynamics_engine() if cfg.torque_feedforward else None
             base_targets = base_targets + reference_pd_feedforward(engine, clip, cfg.torque_feedforward, cfg.velocity_feedforward)
         first = self.first_state(clip)
+        self._split("start_s", start_time)
         return _Search(
             index=index, clip=clip, rng=np.random.default_rng(cfg.seed if seed is None else seed), base_targets=base_targets,
             first=first, elites=first, elite_plans=np.zeros((1, cfg.horizon_windows + 1, HUMANOIDS_PER_WORLD, sk.NUM_DOFS)),
@@ -559,6 +561,7 @@ class SamplingTracker:
         """Trace every search's best final elite back to the first frame and replay its targets
         from the clip's first state, all in one batch: the replay is the demonstration (exact:
         warm starts are carried)."""
+        clock = time.perf_counter()
         pd_targets = []
         for search in searches:
             chosen = 0  # elites are sorted by their last window's score
@@ -581,6 +584,7 @@ class SamplingTracker:
                 cost=cost, rollout_clip=self.rollout_clip(clip_physics, search.clip), rollouts=search.rollouts,
                 wall_s=time.perf_counter() - search.start_time, backtracks=search.backtracks,
             ))  # fmt: skip
+        self._split("replay_s", clock)
         return results
 
     def _sample_plans(self, rng: np.random.Generator, parent_plans: np.ndarray, unperturbed: np.ndarray) -> np.ndarray:
