@@ -417,23 +417,28 @@ class SamplingTracker:
     ) -> Iterator[tuple[int, SamplingResult]]:
         """Track (clip, seed) attempts, up to ``clips_at_once`` searches stepping together (one
         batch of rollouts per window for all of them), and yield (index into ``attempts``, result)
-        as each finishes; a finished search's place goes to the next attempt. An attempt's result
-        does not depend on what it was batched with. ``progress(frames)`` counts the frames
-        searched, all attempts together."""
+        as results are ready; a finished search's place goes to the next attempt at once. Finished
+        searches are replayed together once ``clips_at_once`` of them wait or nothing else is left:
+        a replay steps through its whole clip, one control step after the other, which on a GPU
+        costs about as much for one clip as for a batch. An attempt's result does not depend on
+        what it was batched or replayed with. ``progress(frames)`` counts the frames searched, all
+        attempts together."""
         attempts = list(attempts)
         for clip, _ in attempts:
             self._check_clip(clip)
         waiting = deque(range(len(attempts)))
         active: list[_Search] = []
+        to_replay: list[_Search] = []
         while waiting or active:
             while waiting and len(active) < self.clips_at_once:
                 index = waiting.popleft()
                 active.append(self._start_search(index, *attempts[index]))
             self._search_window([search for search in active if search.frame < search.last], progress)
-            finished = [search for search in active if search.frame >= search.last]
+            to_replay += [search for search in active if search.frame >= search.last]
             active = [search for search in active if search.frame < search.last]
-            if finished:
-                yield from zip((search.index for search in finished), self._replay(finished))
+            if to_replay and (len(to_replay) >= self.clips_at_once or not (waiting or active)):
+                yield from zip((search.index for search in to_replay), self._replay(to_replay))
+                to_replay = []
 
     def _check_clip(self, clip: InteractionClip) -> None:
         if clip.num_persons != HUMANOIDS_PER_WORLD:
