@@ -11,8 +11,10 @@ JSON holds the job's time, its rate in pair control steps per second beside the 
 simulation stepping the same worlds with the tracking task's settings on the same card, the GB
 written, the peak GPU memory and where the time went (setup, simulation, copies to the host,
 waiting for the writer). Inside the simulation, the solver's own time is timed on the device, which
-gives the solver's rate on the job's own workload beside the bare rate on standing humanoids. The
-JSON is rewritten after every ``num_worlds`` attempts, so a killed run leaves its rate so far.
+gives the solver's rate on the job's own workload beside the bare rate on standing humanoids, and
+``solver_load`` what the solver faced in each (iterations of each control step's last substep, per
+world and the batch's most, constraint rows and detected contacts per world): in a batch the slowest world
+sets every world's iteration count. The JSON is rewritten after every ``num_worlds`` attempts, so a killed run leaves its rate so far.
 """
 
 from __future__ import annotations
@@ -108,8 +110,37 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def _bare_rate(args: DemoScaleArgs, clips: list) -> float:
-    """Pair control steps/s of the tracking task's simulation alone (fixed PD targets), same worlds."""
+class SolverLoad:
+    """Sums, on the device, of what the solver faced at each control step's last substep, read
+    once at the end: no host waits in the step loop. Called with the simulation after a step."""
+
+    def __init__(self):
+        self.sums: torch.Tensor | None = None
+        self.steps = 0
+
+    def __call__(self, sim) -> None:
+        import warp as wp
+
+        data = getattr(sim.solver, "mjw_data", None)
+        if data is None:  # MuJoCo's C backend keeps no batched solver data
+            return
+        iterations = wp.to_torch(data.solver_niter).float()
+        row = torch.stack([iterations.mean(), iterations.max(), wp.to_torch(data.nefc).float().mean(),
+                           wp.to_torch(data.nacon)[0].float() / sim.num_worlds])  # fmt: skip
+        self.sums = row if self.sums is None else self.sums + row
+        self.steps += 1
+
+    def summary(self) -> dict:
+        if self.sums is None:
+            return {}
+        means = (self.sums / self.steps).tolist()
+        keys = ("solver_iterations_mean", "solver_iterations_batch_max_mean", "constraints_per_world_mean", "contacts_detected_per_world_mean")
+        return {"control_steps": self.steps, **dict(zip(keys, means))}
+
+
+def _bare_rate(args: DemoScaleArgs, clips: list) -> tuple[float, dict]:
+    """Pair control steps/s of the tracking task's simulation alone (fixed PD targets), same
+    worlds, and its solver load (measured in a second pass, so that the rate has no extra work)."""
     from tasks.tracking.policy import load_tracker
 
     loaded = load_tracker(args.tracker, clips[:4], args.num_worlds, args.device, random_start=False, hard_motion_sampling=False)
@@ -122,7 +153,12 @@ def _bare_rate(args: DemoScaleArgs, clips: list) -> float:
     for _ in range(args.bare_steps):
         sim.step(targets)
     _sync(sim.torch_device)
-    return args.num_worlds * args.bare_steps / (time.perf_counter() - start)
+    rate = args.num_worlds * args.bare_steps / (time.perf_counter() - start)
+    load = SolverLoad()
+    for _ in range(20):
+        sim.step(targets)
+        load(sim)
+    return rate, load.summary()
 
 
 def _profiler(args: DemoScaleArgs, device: torch.device):
@@ -162,7 +198,8 @@ def run(args: DemoScaleArgs) -> dict:
               "hours_of_clips": sum(c.duration_s for c in clips) / 3600, "pair_steps": pair_steps, "keep_all": args.keep_all,
               "synthetic_clip_build_s": clip_s, "target_s": 600, "finished": False}  # fmt: skip
     # The bare rate first, so that a run cut off by a time limit still has its reference.
-    result.update({"bare_sim_pair_steps_per_s": _bare_rate(args, clips), "target_share_of_bare": 0.75})
+    bare_rate, bare_load = _bare_rate(args, clips)
+    result.update({"bare_sim_pair_steps_per_s": bare_rate, "target_share_of_bare": 0.75, "solver_load": {"bare": bare_load}})
     gc.collect()
     if device.type == "cuda":
         torch.cuda.empty_cache()
@@ -178,7 +215,7 @@ def run(args: DemoScaleArgs) -> dict:
         rate = done["steps"] / max(elapsed, 1e-9)
         result.update({"job_s": elapsed, "share_of_bare": rate / result["bare_sim_pair_steps_per_s"], "attempts_done": done["attempts"], "pair_steps_done": done["steps"],
                        "job_pair_steps_per_s": rate, "gb_written": _folder_gb(args.out) if args.out.exists() else 0.0,
-                       "gpu_memory": _gpu_memory(device), "time_split_s": {k: v for k, v in timings.items() if k.endswith("_s")}, "finished": final})  # fmt: skip
+                       "gpu_memory": _gpu_memory(device), "solver_load": {**result["solver_load"], "job": solver_load.summary()}, "time_split_s": {k: v for k, v in timings.items() if k.endswith("_s")}, "finished": final})  # fmt: skip
         simulated, physics_s = timings.get("simulated_pair_steps", 0), timings.get("physics_s", 0.0)
         if physics_s > 0:
             # The bare rate above holds humanoids standing still; the job's own physics time gives
@@ -197,8 +234,15 @@ def run(args: DemoScaleArgs) -> dict:
             print(f"{done['attempts']}/{attempts_total} attempts, {result['job_s']:.0f} s, {result['job_pair_steps_per_s']:.0f} pair steps/s", flush=True)
 
     profiler = _profiler(args, device) if args.profile is not None else None
+    solver_load = SolverLoad()
+
+    def on_step(sim) -> None:
+        solver_load(sim)
+        if profiler is not None:
+            profiler.step()
+
     generate_demos_rl(clips, args.out, config, args.tracker, device=args.device, num_worlds=args.num_worlds, action_noise=1.0, progress=progress,
-                      timings=timings, on_step=None if profiler is None else profiler.step)  # fmt: skip
+                      timings=timings, on_step=on_step)  # fmt: skip
     if profiler is not None:
         profiler.stop()
     report(final=True)

@@ -27,6 +27,7 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -38,6 +39,9 @@ from reaction.metrics.tracking import SUCCESS_BODIES
 from reaction.motion.clip import InteractionClip
 from tasks.tracking.demos import DemoJobConfig, kept_window
 from tasks.tracking.policy import load_tracker, read_checkpoint
+
+if TYPE_CHECKING:
+    from reaction.sim.paired import PairedSimulation
 
 RECORDED = tuple(STEP_ARRAYS)
 
@@ -60,7 +64,7 @@ def generate_demos_rl(
     world_size: int = 1,
     staggered_starts: bool = False,
     timings: dict[str, float] | None = None,
-    on_step: Callable[[], None] | None = None,
+    on_step: Callable[[PairedSimulation], None] | None = None,
 ) -> DemoWriter:
     """Track every (clip, attempt) not yet in ``out`` with the RL tracker and write what it keeps
     (arguments as ``generate_demos``; ``stop_after_attempts`` ends early, as a kill would, once
@@ -70,7 +74,7 @@ def generate_demos_rl(
     writer_wait_s (waiting for the writer thread); inside simulate_s, physics_s is the solver's own
     time (``PairedSimulation.time_physics``) over simulated_pair_steps (worlds x control steps,
     steps past an attempt's end and idle worlds at the job's end included). ``on_step``, if given, is
-    called after every control step (a profiler's step, say)."""
+    called with the simulation after every control step (a profiler's step, solver statistics)."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
         raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
@@ -295,7 +299,7 @@ class _RefillingRollout:
         self.left_reference |= (error >= self.threshold_m).any(-1)
         self.attempt_step += 1
         if self.on_step is not None:
-            self.on_step()
+            self.on_step(sim)
 
     def _to_host(self, worlds: list[int], lengths: list[int]) -> list[dict[str, np.ndarray]]:
         """The recorded arrays of the attempts in ``worlds`` that ran ``lengths`` steps."""
