@@ -6,7 +6,10 @@
 The workload stands in for InterHuman (7,800 two-person clips of 3-10 s): each clip is one of the
 built-in interactions replayed over a duration drawn uniformly from 3-10 s (slowed down or sped up),
 30 fps. By default every attempt is kept whole (``--keep-all``: the failure threshold is lifted), so
-that the bytes written are those of a tracker that never fails, the most the job can write. The
+that the bytes written are those of a tracker that never fails, the most the job can write; its
+humanoids, though, fall as the tracker makes them and lie on the floor to their clip's end.
+``--no-keep-all`` runs the job as it is: an attempt ends once a partner leaves the reference, and
+its world takes the next one. The
 JSON holds the job's time, its rate in pair control steps per second beside the bare paired
 simulation stepping the same worlds with the tracking task's settings on the same card, the GB
 written, the peak GPU memory and where the time went (setup, simulation, copies to the host,
@@ -205,15 +208,17 @@ def run(args: DemoScaleArgs) -> dict:
         torch.cuda.empty_cache()
         torch.cuda.reset_peak_memory_stats(device)  # the job's own peak, not the bare measurement's
     attempts_total = args.clips * args.attempts
-    done = {"attempts": 0, "steps": 0}
+    done = {"attempts": 0, "items": 0}
     timings: dict[str, float] = {}  # where the job's time went (generate_demos_rl)
-    frames = {c.name: c.num_frames for c in clips}
     job_start = time.perf_counter()
 
     def report(final: bool = False) -> None:
         elapsed = time.perf_counter() - job_start
-        rate = done["steps"] / max(elapsed, 1e-9)
-        result.update({"job_s": elapsed, "share_of_bare": rate / result["bare_sim_pair_steps_per_s"], "attempts_done": done["attempts"], "pair_steps_done": done["steps"],
+        # The steps the attempts ran: with the threshold on, an attempt that leaves its reference
+        # ends there and its world takes the next one.
+        steps = timings.get("attempt_pair_steps", 0)
+        rate = steps / max(elapsed, 1e-9)
+        result.update({"job_s": elapsed, "share_of_bare": rate / result["bare_sim_pair_steps_per_s"], "attempts_done": done["attempts"], "items_kept": done["items"], "pair_steps_done": int(steps),
                        "job_pair_steps_per_s": rate, "gb_written": _folder_gb(args.out) if args.out.exists() else 0.0,
                        "gpu_memory": _gpu_memory(device), "solver_load": {**result["solver_load"], "job": solver_load.summary()}, "time_split_s": {k: v for k, v in timings.items() if k.endswith("_s")}, "finished": final})  # fmt: skip
         simulated, physics_s = timings.get("simulated_pair_steps", 0), timings.get("physics_s", 0.0)
@@ -228,7 +233,7 @@ def run(args: DemoScaleArgs) -> dict:
 
     def progress(key: str, kept_items: int) -> None:
         done["attempts"] += 1
-        done["steps"] += frames[key.rsplit("#", 1)[0]] - 1
+        done["items"] += kept_items
         if done["attempts"] % args.num_worlds == 0:
             report()
             print(f"{done['attempts']}/{attempts_total} attempts, {result['job_s']:.0f} s, {result['job_pair_steps_per_s']:.0f} pair steps/s", flush=True)

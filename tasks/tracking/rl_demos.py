@@ -73,7 +73,9 @@ def generate_demos_rl(
     resets on the device), to_host_s (recorded steps copied to the host at the checks) and
     writer_wait_s (waiting for the writer thread); inside simulate_s, physics_s is the solver's own
     time (``PairedSimulation.time_physics``) over simulated_pair_steps (worlds x control steps,
-    steps past an attempt's end and idle worlds at the job's end included). ``on_step``, if given, is
+    steps past an attempt's end and idle worlds at the job's end included); attempt_pair_steps
+    counts the steps the attempts themselves ran, to their clip's end or until they left the
+    reference. ``on_step``, if given, is
     called with the simulation after every control step (a profiler's step, solver statistics)."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
@@ -101,7 +103,7 @@ def generate_demos_rl(
         writer.close()
         return writer
     timings = {} if timings is None else timings
-    for key in ("setup_s", "simulate_s", "physics_s", "to_host_s", "writer_wait_s", "simulated_pair_steps"):
+    for key in ("setup_s", "simulate_s", "physics_s", "to_host_s", "writer_wait_s", "simulated_pair_steps", "attempt_pair_steps"):
         timings.setdefault(key, 0.0)
     setup_start = time.perf_counter()
     # Sized by the whole job, not what is left of it: a rerun then steps its attempts in batches of
@@ -237,6 +239,7 @@ class _RefillingRollout:
                 timer.seconds()  # the device has caught up: fold the step events into the total
                 ended = [w for w, held in enumerate(holding) if held is not None and (clip_end[w] <= step or left[w])]
                 lengths = [min(step - holding[w][2], holding[w][1].steps) for w in ended]
+                self.timings["attempt_pair_steps"] += sum(lengths)
                 recorded = self._to_host(ended, lengths)
                 self.timings["to_host_s"] += time.perf_counter() - copy_start
                 self.simulate_start = None  # handing over: the writer's time is not the simulation's
