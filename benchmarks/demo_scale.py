@@ -226,8 +226,11 @@ def run(args: DemoScaleArgs) -> dict:
             # The bare rate above holds humanoids standing still; the job's own physics time gives
             # the solver's rate on the job's workload (moving, touching, fallen humanoids), and the
             # share of the simulate loop it takes is what the tracker and recording cost on top.
+            # Occupancy: the share of the simulated world steps that belonged to an attempt, not to a
+            # world idle until the next check or waiting for the job's last attempts to end.
             result.update({"simulated_pair_steps": int(simulated), "physics_pair_steps_per_s_on_job": simulated / physics_s,
-                           "physics_share_of_simulate": physics_s / max(timings["simulate_s"], 1e-9)})  # fmt: skip
+                           "physics_share_of_simulate": physics_s / max(timings["simulate_s"], 1e-9),
+                           "world_occupancy": steps / max(simulated, 1)})  # fmt: skip
         if args.json is not None:
             atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
 
