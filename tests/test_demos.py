@@ -319,8 +319,7 @@ def test_refilling_a_world_when_its_attempt_fails_keeps_what_running_it_to_the_e
 
     monkeypatch.setattr(rl_demos, "_kept_items", counting)
     for name, check_every in (("full", 10_000), ("early", 1)):
-        monkeypatch.setattr(rl_demos, "STOP_CHECK_STEPS", check_every)
-        rl_demos.generate_demos_rl(short_clips, tmp_path / name, config, checkpoint, "cpu", num_worlds=2)  # 4 attempts: worlds are refilled
+        rl_demos.generate_demos_rl(short_clips, tmp_path / name, config, checkpoint, "cpu", num_worlds=2, check_every=check_every)  # 4 attempts: refilled
     full, early = recorded_steps[: len(recorded_steps) // 2], recorded_steps[len(recorded_steps) // 2 :]
     assert min(early) < min(full), "no attempt ended early"
     assert list(DemoDataset(tmp_path / "early").items()) and _checksums(tmp_path / "early") == _checksums(tmp_path / "full")

@@ -4,8 +4,9 @@ Every world tracks one (clip, attempt) pair, both partners together, from the at
 frame; once an attempt is over (its clip has ended, or a partner has left the reference, after which
 nothing more of it could be kept) its world is reset to the next attempt of the queue. The queue is
 the job's attempts ordered by the frames each covers, and the attempts are written in that order,
-whatever order they end in. Worlds are checked every ``STOP_CHECK_STEPS`` control steps (each
-check waits for the device and brings the recorded steps to the host), so an attempt may run a few
+whatever order they end in. Worlds are checked every ``check_every`` control steps (each check
+waits for the device and brings the recorded steps to the host; on a GPU every ``STOP_CHECK_STEPS``,
+on the CPU, where a check costs nothing beside a step, every step), so an attempt may run a few
 steps past its end; those are dropped. Attempts differ by the policy's exploration: each action is
 the actor's mean plus ``action_noise`` times its learned std times a Gaussian draw from the
 attempt's own generator, seeded by the job seed and the attempt's place in the job, so an attempt
@@ -65,6 +66,7 @@ def generate_demos_rl(
     staggered_starts: bool = False,
     timings: dict[str, float] | None = None,
     on_step: Callable[[PairedSimulation], None] | None = None,
+    check_every: int | None = None,
 ) -> DemoWriter:
     """Track every (clip, attempt) not yet in ``out`` with the RL tracker and write what it keeps
     (arguments as ``generate_demos``; ``stop_after_attempts`` ends early, as a kill would, once
@@ -76,10 +78,14 @@ def generate_demos_rl(
     steps past an attempt's end and idle worlds at the job's end included); attempt_pair_steps
     counts the steps the attempts themselves ran, to their clip's end or until they left the
     reference. ``on_step``, if given, is
-    called with the simulation after every control step (a profiler's step, solver statistics)."""
+    called with the simulation after every control step (a profiler's step, solver statistics).
+    ``check_every``: control steps between the checks for attempts that are over (None: every step
+    on the CPU, ``STOP_CHECK_STEPS`` on a GPU); not part of the job, which it leaves the same."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
         raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
+    if check_every is not None and check_every < 1:
+        raise ValueError(f"check_every must be at least 1, got {check_every}")
     saved = read_checkpoint(checkpoint)  # refuses a file of another format with a clear error
     # "exploration": how attempts draw their noise; datasets of the earlier per-chunk draws are another job.
     job = {"job": dataclasses.asdict(config), "tracker_source": "rl", "action_noise": action_noise, "num_worlds": num_worlds,
@@ -113,7 +119,11 @@ def generate_demos_rl(
     std_key = next(k for k in saved["actor_state_dict"] if k.startswith("distribution.") and "std" in k)
     std = saved["actor_state_dict"][std_key].float().to(loaded.env.device)
     std = std.exp() if "log_std" in std_key else std
-    rollout = _RefillingRollout(loaded.env, loaded.vec_env, loaded.actor, std, clips, action_noise, config.threshold_m, timings, on_step)
+    if check_every is None:
+        # On a GPU a check drains the device's queue of launches; on the CPU it costs next to
+        # nothing beside a step, and an attempt over its end idles until the next one.
+        check_every = 1 if loaded.env.device.type == "cpu" else STOP_CHECK_STEPS
+    rollout = _RefillingRollout(loaded.env, loaded.vec_env, loaded.actor, std, clips, action_noise, config.threshold_m, timings, on_step, check_every)
     timings["setup_s"] += time.perf_counter() - setup_start
 
     writer_failed = []
@@ -169,7 +179,7 @@ def start_frame(clip: InteractionClip, attempt: int, config: DemoJobConfig, stag
 
 
 STOP_CHECK_STEPS = 15
-"""control steps between the checks for attempts that are over (each check waits for the device)"""
+"""control steps between the checks for attempts that are over on a GPU (each check waits for the device)"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,9 +200,10 @@ class _RefillingRollout:
     device buffers (W, steps, ...) at the attempt's own step, so a check copies the rows of the
     attempts that are over to the host in one transfer per array."""
 
-    def __init__(self, env, vec_env, actor, std, clips, action_noise, threshold_m, timings, on_step):
+    def __init__(self, env, vec_env, actor, std, clips, action_noise, threshold_m, timings, on_step, check_every: int):
         self.env, self.vec_env, self.actor, self.std, self.clips = env, vec_env, actor, std, clips
         self.action_noise, self.threshold_m, self.timings, self.on_step = action_noise, threshold_m, timings, on_step
+        self.check_every = check_every
         self.success_bodies = device_indices(tuple(SUCCESS_BODIES), env.device)
 
     @torch.inference_mode()
@@ -231,7 +242,7 @@ class _RefillingRollout:
         clip_end = np.full(worlds, -1)  # the global step at which each world's attempt reaches its clip's end (-1: none)
         next_in_queue, step = 0, 0
         while True:
-            if step % STOP_CHECK_STEPS == 0 or (clip_end <= step).all():
+            if step % self.check_every == 0 or (clip_end <= step).all():
                 # A check: hand over the attempts that are over, start the next ones in their worlds.
                 copy_start = time.perf_counter()
                 self.timings["simulate_s"] += copy_start - self.simulate_start
