@@ -9,15 +9,16 @@ built-in interactions replayed over a duration drawn uniformly from 3-10 s (slow
 that the bytes written are those of a tracker that never fails, the most the job can write; its
 humanoids, though, fall as the tracker makes them and lie on the floor to their clip's end.
 ``--no-keep-all`` runs the job as it is: an attempt ends once a partner leaves the reference, and
-its world takes the next one. The
-JSON holds the job's time, its rate in pair control steps per second beside the bare paired
-simulation stepping the same worlds with the tracking task's settings on the same card, the GB
-written, the peak GPU memory and where the time went (setup, simulation, copies to the host,
-waiting for the writer). Inside the simulation, the solver's own time is timed on the device, which
-gives the solver's rate on the job's own workload beside the bare rate on standing humanoids, and
-``solver_load`` what the solver faced in each (iterations of each control step's last substep, per
-world and the batch's most, constraint rows and detected contacts per world): in a batch the slowest world
-sets every world's iteration count. The JSON is rewritten after every ``num_worlds`` attempts, so a killed run leaves its rate so far.
+its world takes the next one. The JSON holds the job's time, its rate in pair control steps per
+second beside the bare paired simulation stepping the same worlds with the tracking task's settings
+on the same card, the GB written, the peak GPU memory and where the time went (setup, simulation,
+copies to the host, waiting for the writer). Inside the simulation, the solver's own time is timed
+on the device, which gives the solver's rate on the job's own workload beside the bare rate on
+standing humanoids; ``solver_load`` gives what the solver faced in each (iterations of each control
+step's last substep, per world and the batch's most, since in a batch the slowest world sets every
+world's iteration count; constraint rows and detected contacts per world) and ``world_occupancy``
+the share of the simulated world steps that held an attempt. The JSON is rewritten after every
+``num_worlds`` attempts, so a killed run leaves its rate so far.
 """
 
 from __future__ import annotations

@@ -77,8 +77,8 @@ def generate_demos_rl(
     time (``PairedSimulation.time_physics``) over simulated_pair_steps (worlds x control steps,
     steps past an attempt's end and idle worlds at the job's end included); attempt_pair_steps
     counts the steps the attempts themselves ran, to their clip's end or until they left the
-    reference. ``on_step``, if given, is
-    called with the simulation after every control step (a profiler's step, solver statistics).
+    reference. ``on_step``, if given, is called with the simulation after every control step (a
+    profiler's step, solver statistics).
     ``check_every``: control steps between the checks for attempts that are over (None: every step
     on the CPU, ``STOP_CHECK_STEPS`` on a GPU); not part of the job, which it leaves the same."""
     config.check()
