@@ -93,6 +93,26 @@ def test_reset_then_same_targets_replays_exactly(sim):
     assert torch.equal(trajectories[0], trajectories[1])
 
 
+def test_a_world_does_not_feel_its_neighbours_resets_or_falls(sim):
+    """The refilling demo job resets some worlds while the others step on: what a world does must
+    not depend on that. (It does depend on the world's index, at float rounding: the same state and
+    targets in world 0 and world 2 differ by about 1e-7 after one step.)"""
+    generator = torch.Generator().manual_seed(3)
+    targets = [0.3 * torch.randn(sim.pd_target.shape, generator=generator) for _ in range(12)]
+    watched = []
+    for disturbed in (False, True):
+        _reset_all(sim)
+        for step, target in enumerate(targets):
+            target = target.clone()
+            if disturbed:
+                target[0] += 1.5 * torch.randn(target[0].shape, generator=generator)  # world 0 thrown about
+                if step == 6:
+                    sim.reset_worlds(torch.tensor([1]), **{k: v[:1] for k, v in sim.default_reset_state().items()})
+            sim.step(target)
+        watched.append(torch.cat([sim.joint_q[2].flatten(), sim.joint_qd[2].flatten()]))
+    assert torch.equal(watched[0], watched[1])
+
+
 def test_solver_iteration_cap_bounds_the_iterations_each_world_uses(sim):
     _reset_all(sim)
     solver_niter = wp.to_torch(sim.solver.mjw_data.solver_niter)
