@@ -251,9 +251,7 @@ class _RefillingRollout:
         # Each attempt runs in the world its place in the whole job gives it: the simulation's
         # rounding depends on a world's index (not on its neighbours), so a job resumed after a kill
         # must run every attempt where the uninterrupted job would have.
-        own_queue: list[deque] = [deque() for _ in range(worlds)]
-        for order, attempt in enumerate(queue):
-            own_queue[attempt.place % worlds].append(order)
+        own_queue = [deque(i for i, attempt in enumerate(queue) if attempt.place % worlds == w) for w in range(worlds)]
         finished = np.zeros(len(queue), dtype=bool)
         earliest_unfinished, step = 0, 0
         while True:
