@@ -2,19 +2,16 @@
 
 Every world tracks one (clip, attempt) pair, both partners together, from the attempt's start
 frame; once an attempt is over (its clip has ended, or a partner has left the reference, after which
-nothing more of it could be kept) its world is reset to its next attempt. The queue is the job's
-attempts ordered by the frames each covers; world w runs the attempts whose place in it is w
-modulo the number of worlds, in order, so that an attempt runs in the same world whatever was
-done before a kill (the simulation's rounding depends on a world's index, not on its neighbours),
-and the attempts are written in queue order, whatever order they end in. Worlds are checked every
-``check_every`` control steps (each check waits for the device and brings the recorded steps to
-the host; on a GPU every ``STOP_CHECK_STEPS``, on the CPU, where a check costs nothing beside a
-step, every step), so an attempt may run a few steps past its end; those are dropped. Attempts
-differ by the policy's exploration: each action is the actor's mean plus ``action_noise`` times
-its learned std times a Gaussian draw from the attempt's own generator, seeded by the job seed and
-the attempt's place in the job, so an attempt is the same whatever ran beside it or before it in
-its world (a reset clears the solver's warm start), and a job rerun after a kill reproduces its
-shards. An attempt starts from a reference
+nothing more of it could be kept) its world is reset to the next attempt of the queue. The queue is
+the job's attempts ordered by the frames each covers, and the attempts are written in that order,
+whatever order they end in. Worlds are checked every ``check_every`` control steps (each check
+waits for the device and brings the recorded steps to the host; on a GPU every ``STOP_CHECK_STEPS``,
+on the CPU, where a check costs nothing beside a step, every step), so an attempt may run a few
+steps past its end; those are dropped. Attempts differ by the policy's exploration: each action is
+the actor's mean plus ``action_noise`` times its learned std times a Gaussian draw from the
+attempt's own generator, seeded by the job seed and the attempt's place in the job, so an attempt
+is the same whatever world it runs in and whatever ran beside it (a reset clears the solver's warm
+start), and a job rerun after a kill reproduces its shards. An attempt starts from a reference
 frame, not perturbed: the clip's first, or with ``staggered_starts`` attempt a of A starts a/A of
 the way into the clip (leaving room for the shortest kept window), so that a tracker that holds a
 pair for a second or two still yields demonstrations from the whole clip. What is kept follows
@@ -104,7 +101,7 @@ def generate_demos_rl(
     attempts = sorted(((c, a) for c in range(len(clips)) for a in range(config.attempts)),
                       key=lambda pair: (clips[pair[0]].num_frames - starts[pair[0]][pair[1]], pair))  # fmt: skip
     queue = [
-        _Attempt(c, a, f"{clips[c].name}#{a}", starts[c][a], clips[c].num_frames - 1 - starts[c][a], config.seed * 1_000_003 + order, order)
+        _Attempt(c, a, f"{clips[c].name}#{a}", starts[c][a], clips[c].num_frames - 1 - starts[c][a], config.seed * 1_000_003 + order)
         for order, (c, a) in enumerate(attempts)
         if f"{clips[c].name}#{a}" not in done
     ]  # fmt: skip
@@ -184,9 +181,6 @@ def start_frame(clip: InteractionClip, attempt: int, config: DemoJobConfig, stag
 STOP_CHECK_STEPS = 15
 """control steps between the checks for attempts that are over on a GPU (each check waits for the device)"""
 
-QUEUE_LEAD = 2
-"""rounds of the queue (one attempt per world each) a world may run ahead of the earliest attempt not yet over"""
-
 
 @dataclasses.dataclass(frozen=True)
 class _Attempt:
@@ -198,13 +192,11 @@ class _Attempt:
     """control steps from the start frame to the clip's last frame"""
     seed: int
     """of the attempt's own noise generator"""
-    place: int
-    """in the whole job's queue (done attempts included): fixes the world the attempt runs in"""
 
 
 class _RefillingRollout:
-    """The tracker stepping every world at once, each world's attempt replaced by the world's next
-    one at the first check after it is over. What a world records goes into its row of
+    """The tracker stepping every world at once, each world's attempt replaced by the next one of
+    the queue at the first check after it is over. What a world records goes into its row of
     device buffers (W, steps, ...) at the attempt's own step, so a check copies the rows of the
     attempts that are over to the host in one transfer per array."""
 
@@ -248,12 +240,7 @@ class _RefillingRollout:
         worlds = self.env.num_worlds
         holding: list[tuple[int, _Attempt, int] | None] = [None] * worlds  # (place in queue, attempt, global step it began)
         clip_end = np.full(worlds, -1)  # the global step at which each world's attempt reaches its clip's end (-1: none)
-        # Each attempt runs in the world its place in the whole job gives it: the simulation's
-        # rounding depends on a world's index (not on its neighbours), so a job resumed after a kill
-        # must run every attempt where the uninterrupted job would have.
-        own_queue = [deque(i for i, attempt in enumerate(queue) if attempt.place % worlds == w) for w in range(worlds)]
-        finished = np.zeros(len(queue), dtype=bool)
-        earliest_unfinished, step = 0, 0
+        next_in_queue, step = 0, 0
         while True:
             if step % self.check_every == 0 or (clip_end <= step).all():
                 # A check: hand over the attempts that are over, start the next ones in their worlds.
@@ -270,19 +257,14 @@ class _RefillingRollout:
                 for w, arrays in zip(ended, recorded):
                     order, attempt, _ = holding[w]
                     holding[w], clip_end[w] = None, -1
-                    finished[order] = True
                     yield order, attempt, arrays
-                while earliest_unfinished < len(queue) and finished[earliest_unfinished]:
-                    earliest_unfinished += 1
                 self.simulate_start = time.perf_counter()
-                # A world runs ahead of the earliest attempt not yet over by at most QUEUE_LEAD
-                # rounds: attempts are written in queue order, and those that wait hold host memory.
-                limit = earliest_unfinished + QUEUE_LEAD * worlds
-                refill = [w for w, held in enumerate(holding) if held is None and own_queue[w] and own_queue[w][0] < limit]
+                idle = [w for w, held in enumerate(holding) if held is None]
+                refill = idle[: len(queue) - next_in_queue]
                 for w in refill:
-                    order = own_queue[w].popleft()
-                    holding[w] = (order, queue[order], step)
-                    clip_end[w] = step + queue[order].steps
+                    holding[w] = (next_in_queue, queue[next_in_queue], step)
+                    clip_end[w] = step + queue[next_in_queue].steps
+                    next_in_queue += 1
                 if all(held is None for held in holding):
                     return
                 if refill:
