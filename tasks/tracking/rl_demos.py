@@ -10,8 +10,9 @@ on the CPU, where a check costs nothing beside a step, every step), so an attemp
 steps past its end; those are dropped. Attempts differ by the policy's exploration: each action is
 the actor's mean plus ``action_noise`` times its learned std times a Gaussian draw from the
 attempt's own generator, seeded by the job seed and the attempt's place in the job, so an attempt
-is the same whatever world it runs in and whatever ran beside it (a reset clears the solver's warm
-start), and a job rerun after a kill reproduces its shards. An attempt starts from a reference
+is the same whatever ran beside it or before it in its world (a reset clears the solver's warm
+start), and a job rerun after a kill reproduces its shards, bit for bit where its attempts run in
+the worlds they ran in before; in another world the simulation rounds differently (about 1e-7). An attempt starts from a reference
 frame, not perturbed: the clip's first, or with ``staggered_starts`` attempt a of A starts a/A of
 the way into the clip (leaving room for the shortest kept window), so that a tracker that holds a
 pair for a second or two still yields demonstrations from the whole clip. What is kept follows
