@@ -278,6 +278,36 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     assert not (tmp_path / "bad").exists()
 
 
+def test_a_resumed_rl_job_replays_the_schedule_so_attempts_keep_their_worlds(tmp_path):
+    """Attempts that end at failures refill their worlds at uneven times; killed after five of
+    eight were handed over (four written), the rerun must put the three left into the worlds the
+    uninterrupted run gave them, since a world's index changes the simulation's rounding. A rerun
+    that simply refilled the idle worlds gave another second shard here."""
+    import dataclasses
+
+    from reaction.motion.procedural import builtin_clips
+    from tasks.tracking.demos import DemoJobConfig
+    from tasks.tracking.rl_demos import generate_demos_rl
+
+    keys = ("root_pos_w", "root_quat_w", "joint_angles", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "joint_velocities", "foot_contact")
+    names, frames = ("wave_and_wave_back", "high_five", "approach_handshake", "push_and_step_back"), (14, 20, 26, 32)
+    clips = [dataclasses.replace(c, **{k: getattr(c, k)[:, :n] for k in keys}) for c, n in zip(builtin_clips(list(names)), frames)]
+    checkpoint = ROOT / "assets" / "tracker" / "in_progress" / "tracker.pt"
+    config = DemoJobConfig(attempts=2, threshold_m=0.03, min_window_s=0.0, margin_s=0.0, shard_steps=20)
+
+    def run(out, **kwargs):
+        return generate_demos_rl(clips, out, config, checkpoint, "cpu", num_worlds=3, **kwargs)
+
+    run(tmp_path / "whole")
+    run(tmp_path / "killed", stop_after_attempts=5)
+    shards = json.loads((tmp_path / "killed" / "manifest.json").read_text())["shards"]
+    steps_run = {attempt: steps for shard in shards for attempt, steps in shard["attempt_steps"].items()}
+    assert 0 < len(steps_run) < 8 and steps_run.keys() == {attempt for shard in shards for attempt in shard["attempts"]}
+    assert min(steps_run.values()) < min(frames) - 1, "no attempt ended at a failure"
+    run(tmp_path / "killed")
+    assert _checksums(tmp_path / "killed") == _checksums(tmp_path / "whole")
+
+
 def test_staggered_rl_attempts_start_inside_the_clip_at_its_reference_state(tmp_path, short_clips):
     from tasks.tracking.demos import DemoJobConfig
     from tasks.tracking.rl_demos import generate_demos_rl, start_frame

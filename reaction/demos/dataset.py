@@ -122,6 +122,7 @@ class DemoWriter:
         self.manifest = {"format": FORMAT, "config": json.loads(json.dumps(config)), "tracker": tracker, "clips": list(clips), "shard_steps": shard_steps, "shards": []}
         self._buffer: list[DemoItem] = []
         self._buffered_attempts: list[str] = []
+        self._buffered_attempt_steps: dict[str, int] = {}
         self.dropped: list[str] = []
         for stale in self.out.glob(".shard_*"):  # a shard being written when the job died
             shutil.rmtree(stale, ignore_errors=True)
@@ -144,6 +145,15 @@ class DemoWriter:
                 self.dropped.append(shard["name"])
                 shutil.rmtree(folder, ignore_errors=True)
         self.manifest["shards"] = kept
+        for key, value in existing.items():  # what the job records beside the shards (``manifest``'s other keys) stays
+            self.manifest.setdefault(key, value)
+        self._write_manifest()
+
+    def record(self, key: str, value) -> None:
+        """Keep ``value`` (JSON) under ``key`` in the manifest beside the shards, now and across resumes."""
+        if key in ("format", "config", "tracker", "clips", "shard_steps", "shards"):
+            raise ValueError(f"{key!r} is the writer's own manifest entry")
+        self.manifest[key] = json.loads(json.dumps(value))
         self._write_manifest()
 
     def done(self) -> set[str]:
@@ -154,12 +164,20 @@ class DemoWriter:
         """The attempts (``add_attempt`` keys) whose items are all in written shards."""
         return {attempt for shard in self.manifest["shards"] for attempt in shard.get("attempts", [])}
 
-    def add_attempt(self, attempt: str, items: list[DemoItem]) -> None:
-        """The items one attempt kept (possibly none); the attempt counts as done once they are written."""
+    def attempt_steps_done(self) -> dict[str, int]:
+        """The control steps each attempt in ``attempts_done`` ran, where ``add_attempt`` was told."""
+        return {attempt: steps for shard in self.manifest["shards"] for attempt, steps in shard.get("attempt_steps", {}).items()}
+
+    def add_attempt(self, attempt: str, items: list[DemoItem], steps: int | None = None) -> None:
+        """The items one attempt kept (possibly none); the attempt counts as done once they are
+        written. ``steps``, if given, is recorded with it (the control steps it ran: a resumed job
+        replays its schedule from them)."""
         for item in items:
             item.check()
         self._buffer.extend(items)
         self._buffered_attempts.append(attempt)
+        if steps is not None:
+            self._buffered_attempt_steps[attempt] = int(steps)
         if sum(i.steps for i in self._buffer) >= self.shard_steps:
             self.flush()
 
@@ -175,7 +193,8 @@ class DemoWriter:
         if not self._buffer:
             if self._buffered_attempts and self.manifest["shards"]:
                 self.manifest["shards"][-1].setdefault("attempts", []).extend(self._buffered_attempts)
-                self._buffered_attempts = []
+                self.manifest["shards"][-1].setdefault("attempt_steps", {}).update(self._buffered_attempt_steps)
+                self._buffered_attempts, self._buffered_attempt_steps = [], {}
                 self._write_manifest()
             return
         index = self._next_index()
@@ -199,8 +218,11 @@ class DemoWriter:
             items.append({"key": item.key, "clip": item.clip, "attempt": item.attempt, "start_frame": item.start_frame,
                           "offset": offset, "steps": item.steps, "quality": item.quality})  # fmt: skip
             offset += item.steps
-        self.manifest["shards"].append({"name": name, "index": index, "steps": offset, "sha256": checksum, "items": items, "attempts": self._buffered_attempts})
-        self._buffered_attempts = []
+        shard = {"name": name, "index": index, "steps": offset, "sha256": checksum, "items": items, "attempts": self._buffered_attempts}
+        if self._buffered_attempt_steps:
+            shard["attempt_steps"] = self._buffered_attempt_steps
+        self.manifest["shards"].append(shard)
+        self._buffered_attempts, self._buffered_attempt_steps = [], {}
         self.manifest["shards"].sort(key=lambda shard: shard["index"])
         self._write_manifest()
         self._buffer = []

@@ -11,8 +11,9 @@ steps past its end; those are dropped. Attempts differ by the policy's explorati
 the actor's mean plus ``action_noise`` times its learned std times a Gaussian draw from the
 attempt's own generator, seeded by the job seed and the attempt's place in the job, so an attempt
 is the same whatever ran beside it or before it in its world (a reset clears the solver's warm
-start), and a job rerun after a kill reproduces its shards, bit for bit where its attempts run in
-the worlds they ran in before; in another world the simulation rounds differently (about 1e-7). An attempt starts from a reference
+start). Which world it runs in changes it at float rounding (about 1e-7 after a step), so a job
+rerun after a kill replays the uninterrupted run's schedule (the steps each written attempt ran
+and the check interval are in the dataset) and reproduces its shards bit for bit. An attempt starts from a reference
 frame, not perturbed: the clip's first, or with ``staggered_starts`` attempt a of A starts a/A of
 the way into the clip (leaving room for the shortest kept window), so that a tracker that holds a
 pair for a second or two still yields demonstrations from the whole clip. What is kept follows
@@ -95,18 +96,21 @@ def generate_demos_rl(
         job["partition"] = {"rank": rank, "world_size": world_size}
         clips, out = clips[rank::world_size], Path(out) / RANK_FOLDER.format(rank)
     writer = DemoWriter(out, job, rl_tracker_identity(checkpoint), [clip.name for clip in clips], config.shard_steps)
-    done = writer.attempts_done()
+    done, done_steps = writer.attempts_done(), writer.attempt_steps_done()
     starts = [[start_frame(clip, a, config, staggered_starts) for a in range(config.attempts)] for clip in clips]
     # Long attempts first would leave the job's end to them alone; short ones first leave it to
     # the longest, which also end together. The order is fixed by the clips alone.
     attempts = sorted(((c, a) for c in range(len(clips)) for a in range(config.attempts)),
                       key=lambda pair: (clips[pair[0]].num_frames - starts[pair[0]][pair[1]], pair))  # fmt: skip
+    # A resumed job keeps the done attempts in the queue, with the steps they ran, so that the
+    # attempts left go into the worlds the uninterrupted run gave them (see _RefillingRollout);
+    # done attempts of a dataset that did not record their steps are left out.
     queue = [
-        _Attempt(c, a, f"{clips[c].name}#{a}", starts[c][a], clips[c].num_frames - 1 - starts[c][a], config.seed * 1_000_003 + order)
+        _Attempt(c, a, key, starts[c][a], clips[c].num_frames - 1 - starts[c][a], config.seed * 1_000_003 + order, done_steps.get(key))
         for order, (c, a) in enumerate(attempts)
-        if f"{clips[c].name}#{a}" not in done
+        if (key := f"{clips[c].name}#{a}") not in done or key in done_steps
     ]  # fmt: skip
-    if not queue:
+    if all(attempt.replayed_steps is not None for attempt in queue):
         writer.close()
         return writer
     timings = {} if timings is None else timings
@@ -122,8 +126,10 @@ def generate_demos_rl(
     std = std.exp() if "log_std" in std_key else std
     if check_every is None:
         # On a GPU a check drains the device's queue of launches; on the CPU it costs next to
-        # nothing beside a step, and an attempt over its end idles until the next one.
-        check_every = 1 if loaded.env.device.type == "cpu" else STOP_CHECK_STEPS
+        # nothing beside a step, and an attempt over its end idles until the next one. A resumed
+        # job keeps the interval it began with, which its schedule depends on.
+        check_every = writer.manifest.get("schedule", {}).get("check_every") or (1 if loaded.env.device.type == "cpu" else STOP_CHECK_STEPS)
+    writer.record("schedule", {"check_every": check_every})
     rollout = _RefillingRollout(loaded.env, loaded.vec_env, loaded.actor, std, clips, action_noise, config.threshold_m, timings, on_step, check_every)
     timings["setup_s"] += time.perf_counter() - setup_start
 
@@ -134,7 +140,7 @@ def generate_demos_rl(
             return
         try:
             items = _kept_items(clips[attempt.clip], attempt.attempt, attempt.first_frame, recorded, config)
-            writer.add_attempt(attempt.key, items)
+            writer.add_attempt(attempt.key, items, steps=_steps_run(recorded["distance"], config.threshold_m))
         except BaseException:
             writer_failed.append(attempt.key)
             raise
@@ -155,7 +161,7 @@ def generate_demos_rl(
             timings["writer_wait_s"] += time.perf_counter() - wait_start
 
         finished: dict[int, tuple[_Attempt, dict[str, np.ndarray]]] = {}
-        handed = 0
+        handed, pending = 0, sum(attempt.replayed_steps is None for attempt in queue)
         for order, attempt, recorded in rollout.run(queue):
             finished[order] = (attempt, recorded)
             while handed in finished and (stop_after_attempts is None or handed < stop_after_attempts):
@@ -165,7 +171,7 @@ def generate_demos_rl(
             if stop_after_attempts is not None and handed >= stop_after_attempts:
                 break
         collect(0)
-    if handed == len(queue):
+    if handed == pending:
         writer.close()
     return writer
 
@@ -193,6 +199,16 @@ class _Attempt:
     """control steps from the start frame to the clip's last frame"""
     seed: int
     """of the attempt's own noise generator"""
+    replayed_steps: int | None = None
+    """for an attempt already in the dataset: the control steps it ran (``_steps_run``); it is
+    not simulated again, its world is only held as long as it was"""
+
+
+def _steps_run(distance: np.ndarray, threshold_m: float) -> int:
+    """The control steps an attempt ran before it was over: to the step after which a partner was
+    first off the reference (``distance`` (T + 1, H) m, as recorded), or all T."""
+    off = (distance[1:] >= threshold_m).any(-1)
+    return int(off.argmax()) + 1 if off.any() else distance.shape[0] - 1
 
 
 class _RefillingRollout:
@@ -209,16 +225,17 @@ class _RefillingRollout:
 
     @torch.inference_mode()
     def run(self, queue: list[_Attempt]):
-        """Yield (place in ``queue``, attempt, recorded arrays) as attempts end, in any order.
-        Arrays [i] belong to frame first_frame + i: the states before each step, its PD targets
-        and contact forces (T, H, ...), and the distance to the reference (T + 1, H), T the steps
-        the attempt ran before it was over."""
+        """Yield (place among the attempts of ``queue`` to simulate, attempt, recorded arrays) as
+        attempts end, in any order. Arrays [i] belong to frame first_frame + i: the states before
+        each step, its PD targets and contact forces (T, H, ...), and the distance to the
+        reference (T + 1, H), T the steps the attempt ran before it was over. Attempts with
+        ``replayed_steps`` only hold a world for as long as they ran."""
         env, sim, device = self.env, self.env.sim, self.env.device
         worlds = env.num_worlds
         self.simulate_start = time.perf_counter()
         # One slot past the longest attempt: where steps past an attempt's end (until the next
         # check) write, never read.
-        self.horizon = max(attempt.steps for attempt in queue) + 1
+        self.horizon = max(attempt.steps for attempt in queue if attempt.replayed_steps is None) + 1
         self.noise = torch.zeros(worlds, self.horizon, 2, self.std.shape[-1], device=device)  # each attempt's own draws
         self.buffers: dict[str, torch.Tensor] = {}  # (W, horizon, ...) per recorded array, made at the first step
         self.distance = torch.zeros(worlds, self.horizon + 1, 2, device=device)
@@ -237,40 +254,55 @@ class _RefillingRollout:
                 self.timings["simulated_pair_steps"] += timer.steps * worlds
 
     def _run(self, queue: list[_Attempt], timer):
-        """The control steps and checks of ``run``; ``timer`` is the simulation's physics timer."""
+        """The control steps and checks of ``run``; ``timer`` is the simulation's physics timer.
+
+        An attempt's result depends on the world it runs in at float rounding (about 1e-7 after a
+        step; the simulation rounds by world index), so a resumed job replays the uninterrupted
+        run's schedule: an attempt already written holds a world for the steps it ran, as it did
+        then, and the attempts left go into the worlds they went into then, bit for bit the same.
+        Its world is not simulated for it (the world steps whatever it held, which no other world
+        feels), and steps where no world holds an attempt to simulate are skipped."""
         worlds = self.env.num_worlds
-        holding: list[tuple[int, _Attempt, int] | None] = [None] * worlds  # (place in queue, attempt, global step it began)
+        holding: list[tuple[int, _Attempt, int] | None] = [None] * worlds  # (place to yield, attempt, global step it began)
         clip_end = np.full(worlds, -1)  # the global step at which each world's attempt reaches its clip's end (-1: none)
+        places = np.cumsum([attempt.replayed_steps is None for attempt in queue]) - 1
+        simulated = np.zeros(worlds, dtype=bool)  # the world holds an attempt to simulate
         next_in_queue, step = 0, 0
         while True:
             if step % self.check_every == 0 or (clip_end <= step).all():
                 # A check: hand over the attempts that are over, start the next ones in their worlds.
                 copy_start = time.perf_counter()
                 self.timings["simulate_s"] += copy_start - self.simulate_start
-                left = self.left_reference.cpu().numpy()
+                left = self.left_reference.cpu().numpy() if simulated.any() else simulated
                 timer.seconds()  # the device has caught up: fold the step events into the total
-                ended = [w for w, held in enumerate(holding) if held is not None and (clip_end[w] <= step or left[w])]
+                ended = [w for w, held in enumerate(holding) if simulated[w] and (clip_end[w] <= step or left[w])]
+                replayed = [w for w, held in enumerate(holding) if held is not None and not simulated[w] and step - held[2] >= held[1].replayed_steps]
                 lengths = [min(step - holding[w][2], holding[w][1].steps) for w in ended]
                 self.timings["attempt_pair_steps"] += sum(lengths)
                 recorded = self._to_host(ended, lengths)
                 self.timings["to_host_s"] += time.perf_counter() - copy_start
                 self.simulate_start = None  # handing over: the writer's time is not the simulation's
+                for w in replayed:
+                    holding[w], clip_end[w] = None, -1
                 for w, arrays in zip(ended, recorded):
                     order, attempt, _ = holding[w]
-                    holding[w], clip_end[w] = None, -1
+                    holding[w], clip_end[w], simulated[w] = None, -1, False
                     yield order, attempt, arrays
                 self.simulate_start = time.perf_counter()
                 idle = [w for w, held in enumerate(holding) if held is None]
                 refill = idle[: len(queue) - next_in_queue]
                 for w in refill:
-                    holding[w] = (next_in_queue, queue[next_in_queue], step)
+                    holding[w] = (places[next_in_queue], queue[next_in_queue], step)
                     clip_end[w] = step + queue[next_in_queue].steps
+                    simulated[w] = queue[next_in_queue].replayed_steps is None
                     next_in_queue += 1
-                if all(held is None for held in holding):
+                if not simulated.any() and next_in_queue == len(queue):
                     return
-                if refill:
-                    self._start(refill, [holding[w][1] for w in refill])
-            self._step()
+                started = [w for w in refill if simulated[w]]
+                if started:
+                    self._start(started, [holding[w][1] for w in started])
+            if simulated.any():
+                self._step()
             step += 1
 
     def _start(self, worlds: list[int], attempts: list[_Attempt]) -> None:
