@@ -4,10 +4,11 @@ Every world tracks one (clip, attempt) pair, both partners together, from the at
 frame; once an attempt is over (its clip has ended, or a partner has left the reference, after which
 nothing more of it could be kept) its world is reset to the next attempt of the queue. The queue is
 the job's attempts ordered by the frames each covers, and the attempts are written in that order,
-whatever order they end in. Worlds are checked every ``check_every`` control steps (each check
-waits for the device and brings the recorded steps to the host; on a GPU every ``STOP_CHECK_STEPS``,
-on the CPU, where a check costs nothing beside a step, every step), so an attempt may run a few
-steps past its end; those are dropped. Attempts differ by the policy's exploration: each action is
+whatever order they end in. Worlds are checked every ``check_every`` control steps (on a GPU
+every ``STOP_CHECK_STEPS``, since a check waits for the device; on the CPU, where a check costs
+nothing beside a step, every step), so an attempt may run a few steps past its end; those are
+dropped. The rows of the attempts that are over are copied to the host beside the next step (on a
+GPU into pinned memory, without waiting). Attempts differ by the policy's exploration: each action is
 the actor's mean plus ``action_noise`` times its learned std times a Gaussian draw from the
 attempt's own generator, seeded by the job seed and the attempt's place in the job, so an attempt
 is the same whatever ran beside it or before it in its world (a reset clears the solver's warm
@@ -74,7 +75,7 @@ def generate_demos_rl(
     (arguments as ``generate_demos``; ``stop_after_attempts`` ends early, as a kill would, once
     that many attempts have been handed to the writer). ``timings``, if given, accumulates where
     the wall time went (seconds): setup_s (tracker, environment), simulate_s (the control steps and
-    resets on the device), to_host_s (recorded steps copied to the host at the checks) and
+    resets on the device), to_host_s (the checks' waits for the device and for the recorded steps' copies to the host) and
     writer_wait_s (waiting for the writer thread); inside simulate_s, physics_s is the solver's own
     time (``PairedSimulation.time_physics``) over simulated_pair_steps (worlds x control steps,
     steps past an attempt's end and idle worlds at the job's end included); attempt_pair_steps
@@ -268,9 +269,11 @@ class _RefillingRollout:
         places = np.cumsum([attempt.replayed_steps is None for attempt in queue]) - 1
         simulated = np.zeros(worlds, dtype=bool)  # the world holds an attempt to simulate
         next_in_queue, step = 0, 0
+        handing: list[tuple[int, _Attempt]] = []  # (place to yield, attempt) of the rows being copied to the host
+        transfer = None
         while True:
             if step % self.check_every == 0 or (clip_end <= step).all():
-                # A check: hand over the attempts that are over, start the next ones in their worlds.
+                # A check: the attempts that are over leave their worlds, the next ones start there.
                 copy_start = time.perf_counter()
                 self.timings["simulate_s"] += copy_start - self.simulate_start
                 left = self.left_reference.cpu().numpy() if simulated.any() else simulated
@@ -279,16 +282,12 @@ class _RefillingRollout:
                 replayed = [w for w, held in enumerate(holding) if held is not None and not simulated[w] and step - held[2] >= held[1].replayed_steps]
                 lengths = [min(step - holding[w][2], holding[w][1].steps) for w in ended]
                 self.timings["attempt_pair_steps"] += sum(lengths)
-                recorded = self._to_host(ended, lengths)
+                transfer = self._copy_to_host(ended, lengths)
+                handing = [holding[w][:2] for w in ended]
                 self.timings["to_host_s"] += time.perf_counter() - copy_start
-                self.simulate_start = None  # handing over: the writer's time is not the simulation's
-                for w in replayed:
-                    holding[w], clip_end[w] = None, -1
-                for w, arrays in zip(ended, recorded):
-                    order, attempt, _ = holding[w]
-                    holding[w], clip_end[w], simulated[w] = None, -1, False
-                    yield order, attempt, arrays
                 self.simulate_start = time.perf_counter()
+                for w in replayed + ended:
+                    holding[w], clip_end[w], simulated[w] = None, -1, False
                 idle = [w for w, held in enumerate(holding) if held is None]
                 refill = idle[: len(queue) - next_in_queue]
                 for w in refill:
@@ -297,12 +296,16 @@ class _RefillingRollout:
                     simulated[w] = queue[next_in_queue].replayed_steps is None
                     next_in_queue += 1
                 if not simulated.any() and next_in_queue == len(queue):
+                    yield from self._hand_over(handing, transfer)
                     return
                 started = [w for w in refill if simulated[w]]
                 if started:
                     self._start(started, [holding[w][1] for w in started])
             if simulated.any():
                 self._step()
+            if handing:  # after the step is launched: on a GPU the copy completes beside it
+                yield from self._hand_over(handing, transfer)
+                handing, transfer = [], None
             step += 1
 
     def _start(self, worlds: list[int], attempts: list[_Attempt]) -> None:
@@ -348,16 +351,44 @@ class _RefillingRollout:
         if self.on_step is not None:
             self.on_step(sim)
 
-    def _to_host(self, worlds: list[int], lengths: list[int]) -> list[dict[str, np.ndarray]]:
-        """The recorded arrays of the attempts in ``worlds`` that ran ``lengths`` steps."""
+    def _copy_to_host(self, worlds: list[int], lengths: list[int]):
+        """Start copying the recorded rows of the attempts in ``worlds``, which ran ``lengths``
+        steps, to the host: (host arrays by name, the copy's event or None, ``lengths``). On a GPU the rows are
+        gathered and copied into pinned memory without waiting, in stream order before the steps
+        that overwrite them, and ``_hand_over`` waits for the copy."""
         if not worlds:
-            return []
-        ids = torch.as_tensor(worlds, device=self.env.device)
+            return None
+        device = self.env.device
+        ids = torch.as_tensor(worlds, device=device)
         longest = max(lengths)
-        rows = {name: values[ids, :longest].cpu().numpy() for name, values in self.buffers.items()}
-        rows["distance"] = self.distance[ids, : longest + 1].cpu().numpy()
+        rows = {name: values[ids, :longest] for name, values in self.buffers.items()}
+        rows["distance"] = self.distance[ids, : longest + 1]
+        if device.type != "cuda":
+            return {name: values.numpy() for name, values in rows.items()}, None, lengths
+        host = {name: torch.empty(values.shape, dtype=values.dtype, pin_memory=True) for name, values in rows.items()}
+        for name, values in rows.items():
+            host[name].copy_(values, non_blocking=True)
+        event = torch.cuda.Event()
+        event.record()
+        return host, event, lengths
+
+    def _hand_over(self, handing: list[tuple[int, _Attempt]], transfer):
+        """Yield (place, attempt, recorded arrays) of the attempts whose rows ``transfer`` copies."""
+        if not handing:
+            return
+        wait_start = time.perf_counter()
+        self.timings["simulate_s"] += wait_start - self.simulate_start
+        host, event, lengths = transfer
+        if event is not None:
+            event.synchronize()
+        rows = {name: values if isinstance(values, np.ndarray) else values.numpy() for name, values in host.items()}
         # Copies: an attempt waiting to be written keeps its own rows, not the whole batch's.
-        return [{name: values[i, : length + (name == "distance")].copy() for name, values in rows.items()} for i, length in enumerate(lengths)]
+        recorded = [{name: values[i, : length + (name == "distance")].copy() for name, values in rows.items()} for i, length in enumerate(lengths)]
+        self.timings["to_host_s"] += time.perf_counter() - wait_start
+        self.simulate_start = None  # handing over: the writer's time is not the simulation's
+        for (order, attempt), arrays in zip(handing, recorded):
+            yield order, attempt, arrays
+        self.simulate_start = time.perf_counter()
 
 
 def _kept_items(clip: InteractionClip, attempt: int, first: int, arrays: dict[str, np.ndarray], config: DemoJobConfig) -> list[DemoItem]:
