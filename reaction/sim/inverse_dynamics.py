@@ -103,7 +103,7 @@ def reference_joint_torques(
     offset = (corners - subtree_com[:, :, None, None, :]).reshape(T, H, -1, 3)  # (T, H, P, 3), P = 16 corners
     root_motion = motion[:, :, :6]  # the root's dofs move every foot
     to_root = root_motion[:, :, None, :, 3:] + np.cross(root_motion[:, :, None, :, :3], offset[:, :, :, None, :])  # (T, H, P, 6, 3)
-    weight = np.exp(-np.clip(offset[..., 2] + subtree_com[:, :, None, 2], 0.0, None) / corner_height_m)  # (T, H, P), by corner height
+    weight = np.exp(-np.clip(corners[..., 2].reshape(T, H, -1), 0.0, None) / corner_height_m)  # (T, H, P), by corner height
     # Weighted least-norm forces f_p with sum_p J_p^T f_p = the root's wrench.
     to_root = to_root.transpose(0, 1, 3, 2, 4).reshape(T, H, 6, -1)  # (T, H, 6, 3P)
     weight = np.repeat(weight, 3, axis=-1)[:, :, None, :]  # (T, H, 1, 3P)
