@@ -9,6 +9,7 @@ hard-motion sampling and NaN recovery. Everything is batched over worlds (W) and
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -113,7 +114,10 @@ class PairedMotionEnv:
         self.reset_all()
 
     def _set_pd_feedforward(self) -> None:
-        """Compute the feed-forward of every library clip once (MuJoCo's inverse dynamics on the CPU)."""
+        """Compute the feed-forward of every library clip once (MuJoCo's inverse dynamics on the
+        CPU, clips on all cores: MuJoCo and NumPy's batched work release the GIL)."""
+        from concurrent.futures import ThreadPoolExecutor
+
         from reaction.sim.inverse_dynamics import reference_pd_feedforward
 
         engine = None
@@ -122,9 +126,12 @@ class PairedMotionEnv:
 
             engine = MujocoRollout(replace(self.config.sim, num_worlds=1, device="cpu", cpu_solver="mujoco"), threads=1)
         try:
-            self.library.set_pd_feedforward([
-                reference_pd_feedforward(engine, clip, self.config.torque_feedforward, self.config.velocity_feedforward) for clip in self.library.clips
-            ])  # fmt: skip
+            def feedforward(clip):
+                return reference_pd_feedforward(engine, clip, self.config.torque_feedforward, self.config.velocity_feedforward)
+
+            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+            with ThreadPoolExecutor(max_workers=max(1, min(len(self.library.clips), cores))) as pool:
+                self.library.set_pd_feedforward(list(pool.map(feedforward, self.library.clips)))
         finally:
             if engine is not None:
                 engine.close()

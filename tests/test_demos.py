@@ -280,9 +280,9 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
 
 def test_a_resumed_rl_job_replays_the_schedule_so_attempts_keep_their_worlds(tmp_path):
     """Attempts that end at failures refill their worlds at uneven times; killed after five of
-    eight were handed over (four written), the rerun must put the three left into the worlds the
+    eight were handed over (four written), the rerun must put the ones left into the worlds the
     uninterrupted run gave them, since a world's index changes the simulation's rounding. A rerun
-    that simply refilled the idle worlds gave another second shard here."""
+    that simply refilled the idle worlds gave another second shard here (killed after 4, 5 or 6)."""
     import dataclasses
 
     from reaction.motion.procedural import builtin_clips
@@ -293,7 +293,7 @@ def test_a_resumed_rl_job_replays_the_schedule_so_attempts_keep_their_worlds(tmp
     names, frames = ("wave_and_wave_back", "high_five", "approach_handshake", "push_and_step_back"), (14, 20, 26, 32)
     clips = [dataclasses.replace(c, **{k: getattr(c, k)[:, :n] for k in keys}) for c, n in zip(builtin_clips(list(names)), frames)]
     checkpoint = ROOT / "assets" / "tracker" / "in_progress" / "tracker.pt"
-    config = DemoJobConfig(attempts=2, threshold_m=0.03, min_window_s=0.0, margin_s=0.0, shard_steps=20)
+    config = DemoJobConfig(attempts=2, threshold_m=0.03, min_window_s=0.0, margin_s=0.0, shard_steps=10)
 
     def run(out, **kwargs):
         return generate_demos_rl(clips, out, config, checkpoint, "cpu", num_worlds=3, **kwargs)
