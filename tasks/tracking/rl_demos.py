@@ -276,7 +276,8 @@ class _RefillingRollout:
                 # A check: the attempts that are over leave their worlds, the next ones start there.
                 copy_start = time.perf_counter()
                 self.timings["simulate_s"] += copy_start - self.simulate_start
-                left = self.left_reference.cpu().numpy() if simulated.any() else simulated
+                # Which worlds left their reference (a wait for the device; none to wait for while only written attempts hold worlds).
+                left = self.left_reference.cpu().numpy() if simulated.any() else np.zeros(worlds, dtype=bool)
                 timer.seconds()  # the device has caught up: fold the step events into the total
                 ended = [w for w, held in enumerate(holding) if simulated[w] and (clip_end[w] <= step or left[w])]
                 replayed = [w for w, held in enumerate(holding) if held is not None and not simulated[w] and step - held[2] >= held[1].replayed_steps]
