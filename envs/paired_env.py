@@ -9,7 +9,6 @@ hard-motion sampling and NaN recovery. Everything is batched over worlds (W) and
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -114,11 +113,9 @@ class PairedMotionEnv:
         self.reset_all()
 
     def _set_pd_feedforward(self) -> None:
-        """Compute the feed-forward of every library clip once (MuJoCo's inverse dynamics on the
-        CPU, clips on all cores: MuJoCo and NumPy's batched work release the GIL)."""
-        from concurrent.futures import ThreadPoolExecutor
-
-        from reaction.sim.inverse_dynamics import reference_pd_feedforward
+        """Compute the feed-forward of every library clip once (inverse dynamics batched over the
+        library's frames on a GPU; on the CPU, MuJoCo's C library on all cores)."""
+        from reaction.sim.inverse_dynamics import library_pd_feedforward
 
         engine = None
         if self.config.torque_feedforward:
@@ -126,12 +123,9 @@ class PairedMotionEnv:
 
             engine = MujocoRollout(replace(self.config.sim, num_worlds=1, device="cpu", cpu_solver="mujoco"), threads=1)
         try:
-            def feedforward(clip):
-                return reference_pd_feedforward(engine, clip, self.config.torque_feedforward, self.config.velocity_feedforward)
-
-            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-            with ThreadPoolExecutor(max_workers=max(1, min(len(self.library.clips), cores))) as pool:
-                self.library.set_pd_feedforward(list(pool.map(feedforward, self.library.clips)))
+            self.library.set_pd_feedforward(
+                library_pd_feedforward(engine, self.library.clips, self.config.torque_feedforward, self.config.velocity_feedforward, self.device)
+            )  # fmt: skip
         finally:
             if engine is not None:
                 engine.close()

@@ -157,6 +157,32 @@ def test_the_reference_torques_hold_a_crouch_that_plain_pd_lets_sag(tracker):
     assert knee_error["plain"] > 0.02 and knee_error["feedforward"] < 0.1 * knee_error["plain"]
 
 
+def test_library_inverse_dynamics_keeps_clips_apart_and_its_gpu_path_agrees_with_mujoco(tracker):
+    """Clips batched together get the torques each gets alone (differences and smoothing stop at a
+    clip's ends); MuJoCo-Warp's inverse over one world per frame (the GPU path, here on the Warp
+    CPU device) gives the C library's torques to float32 precision."""
+    from reaction.sim.inverse_dynamics import (
+        _FootSupport,
+        _generalized_motion,
+        _inverse_model,
+        _WarpFramePhysics,
+        library_joint_torques,
+        reference_joint_torques,
+    )
+
+    clips = [_first_frames(clip, frames) for clip, frames in zip(builtin_clips(["high_five", "push_and_step_back"]), (40, 25))]
+    together = library_joint_torques(tracker.engine, clips, frames_per_batch=4096, threads=1)
+    for clip, torques in zip(clips, together):
+        assert torques.shape == (clip.num_frames, 2, NUM_DOFS)
+        np.testing.assert_allclose(torques, reference_joint_torques(tracker.engine, clip), rtol=0, atol=1e-9)
+    support = _FootSupport(tracker.engine, corner_height_m=0.02)
+    # 65 frames in launches of 32 worlds: the last launch partly filled.
+    warp_physics = _WarpFramePhysics(_inverse_model(tracker.engine), support, torch.device("cpu"), frames_per_launch=32)
+    warp_torques = support.hinge_torques(warp_physics(*_generalized_motion(clips, smooth_s=0.05))).numpy()
+    expected = np.concatenate(together)
+    assert np.abs(warp_torques - expected).max() < 1e-5 * np.abs(expected).max()
+
+
 def test_a_fallen_partner_does_not_decide_which_samples_are_kept(tracker):
     """Ranked by the sum, the sample whose fallen partner is a little less far off would win; the
     ranking score keeps the one that tracks the standing partner five times better."""
