@@ -265,11 +265,22 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     saved = torch.load(tmp_path / "run2" / "model_final.pt", weights_only=True)
     assert saved["infos"]["ppo"]["learning_rate"] == 3e-4 and saved["optimizer_state_dict"]["param_groups"][0]["lr"] == 3e-4
     assert saved["infos"]["ppo_history"] == [{"until_iteration": 2, "learning_rate": 1e-3, "schedule": "adaptive", "desired_kl": 0.01}]
-    # ... also from the small export that gets committed (actor and critic, no optimizer state).
+    # ... also from the small export that gets committed (actor and critic, no optimizer state):
+    # its fresh Adam moments fill over iterations at rate 0 that leave the weights as exported,
+    # then the steps start at the rate the export ended with.
+    export = torch.load(tmp_path / "run" / "tracker.pt", weights_only=True)
+    assert export["final_learning_rate"] == torch.load(tmp_path / "run" / "model_final.pt", weights_only=True)["optimizer_state_dict"]["param_groups"][0]["lr"]
+    warm_up_only = dataclasses.replace(resumed, out=tmp_path / "run5", resume=tmp_path / "run" / "tracker.pt", max_iterations=0, ppo=args.ppo)
+    assert run_train_tracker(warm_up_only) == 0
+    warmed = torch.load(tmp_path / "run5" / "model_final.pt", weights_only=True)
+    for name, weights in export["actor_state_dict"].items():  # the observation statistics go on
+        assert "normalizer" in name or torch.equal(warmed["actor_state_dict"][name].to(weights.dtype), weights), name
+    assert warmed["optimizer_state_dict"]["state"][0]["step"] == 2 * args.ppo.num_learning_epochs * args.ppo.num_mini_batches
+    assert warmed["optimizer_state_dict"]["param_groups"][0]["lr"] == export["final_learning_rate"]
     from_export = dataclasses.replace(resumed, out=tmp_path / "run4", resume=tmp_path / "run" / "tracker.pt")
     assert run_train_tracker(from_export) == 0
     summary = json.loads((tmp_path / "run4" / "train_summary.json").read_text())
-    assert summary["iterations_total"] == 3 and summary["env_steps_per_s_steady"] is None  # no iteration past the warm-up
+    assert summary["iterations_total"] == 5 and summary["warm_up_iterations"] == 2  # 2 trained, 2 at rate 0, 1 more
     other = TrainTrackerArgs(num_envs=4, max_iterations=1, out=tmp_path / "run3", resume=tmp_path / "run" / "model_final.pt")
     with pytest.raises(ValueError, match="another ppo config"):
         run_train_tracker(other)

@@ -36,6 +36,8 @@ def export_tracker(checkpoint: Path, out: Path) -> Path:
         return {k: (v.half() if v.is_floating_point() and "normalizer" not in k else v) for k, v in state.items()}
 
     export = {"actor_state_dict": half(saved["actor_state_dict"]), "critic_state_dict": half(saved["critic_state_dict"])}
+    if "optimizer_state_dict" in saved:  # the adaptive schedule's rate at the end: where a resume starts
+        export["final_learning_rate"] = float(saved["optimizer_state_dict"]["param_groups"][0]["lr"])
     with atomic_path(out) as tmp:
         torch.save({**export, "infos": saved["infos"], "iter": saved["iter"]}, tmp)
     return out

@@ -132,21 +132,21 @@ def train_tracker(args: TrainingConfig) -> int:
         # TF32 matmuls in the PPO update (Ampere and newer): the policy gradient's noise dwarfs their rounding.
         torch.backends.cuda.matmul.allow_tf32 = True
     runner, env = _make_runner(args, clips, log_dir, ppo_history)
+    start = time.perf_counter()
+    done = warm_up = 0  # iterations of this run: learning, and before it at rate 0
     if resumed is not None:
         # A full training checkpoint restores the optimizer too; the committed export (actor and
-        # critic, half precision) continues with fresh Adam moments, which rebuild in a few updates.
+        # critic, half precision) continues with fresh Adam moments.
         full = "optimizer_state_dict" in resumed
         parts = None if full else {"actor": True, "critic": True, "iteration": True}
         runner.load(str(args.resume), load_cfg=parts, map_location=str(env.device))
         if step_size_changed:  # rsl-rl takes the rate from the restored optimizer: start from the new one
-            runner.alg.learning_rate = args.ppo.learning_rate
-            for group in runner.alg.optimizer.param_groups:
-                group["lr"] = args.ppo.learning_rate
-        kind = "training checkpoint" if full else "export, fresh optimizer"
-        print(f"resumed from {args.resume} ({kind}) at iteration {runner.current_learning_iteration}")
-    first_iteration = runner.current_learning_iteration
-    start = time.perf_counter()
-    done = 0
+            _set_learning_rate(runner, args.ppo.learning_rate)
+        if not full:
+            warm_up = _warm_up_fresh_optimizer(runner, args.ppo.learning_rate if step_size_changed else resumed.get("final_learning_rate"))
+        kind = "training checkpoint" if full else f"export, fresh optimizer warmed up over {ADAM_WARMUP_ITERATIONS} iterations at rate 0"
+        print(f"resumed from {args.resume} ({kind}) at iteration {runner.current_learning_iteration - warm_up}, learning rate {runner.alg.learning_rate:.3g}")
+    first_iteration = runner.current_learning_iteration - warm_up
     # Learn in chunks so that a wall-time budget can end the run cleanly, with a checkpoint.
     chunk = args.max_iterations if args.max_minutes is None else max(1, min(args.max_iterations, 10))
     while done < args.max_iterations:
@@ -156,16 +156,17 @@ def train_tracker(args: TrainingConfig) -> int:
         done += step
         elapsed = time.perf_counter() - start
         if args.max_minutes is not None:
-            per_iteration = elapsed / done
+            per_iteration = elapsed / (done + warm_up)
             if _any_rank(elapsed + per_iteration * chunk > 60.0 * args.max_minutes, env.device):
                 break
     elapsed = time.perf_counter() - start
     if rank == 0:
         runner.save(str(args.out / "model_final.pt"))
         export_tracker(args.out / "model_final.pt", args.out / "tracker.pt")
-        steps = done * args.ppo.num_steps_per_env * args.num_envs * int(os.getenv("WORLD_SIZE", "1"))
+        steps = (done + warm_up) * args.ppo.num_steps_per_env * args.num_envs * int(os.getenv("WORLD_SIZE", "1"))
         summary = {
-            "iterations_this_run": done,
+            "iterations_this_run": done + warm_up,
+            "warm_up_iterations": warm_up,
             "iterations_total": runner.current_learning_iteration,
             "env_steps": steps,
             "env_steps_per_s": steps / elapsed,
@@ -186,6 +187,33 @@ def train_tracker(args: TrainingConfig) -> int:
         torch.distributed.barrier()  # the others wait until rank 0 has written the checkpoint
         torch.distributed.destroy_process_group()
     return 0
+
+
+ADAM_WARMUP_ITERATIONS = 2
+"""PPO iterations at learning rate 0 that a resume from an export begins with (20 Adam steps each)."""
+
+
+def _set_learning_rate(runner: TrackerRunner, rate: float) -> None:
+    runner.alg.learning_rate = rate
+    for group in runner.alg.optimizer.param_groups:
+        group["lr"] = rate
+
+
+def _warm_up_fresh_optimizer(runner: TrackerRunner, rate: float | None) -> int:
+    """Fill fresh Adam moments before any step, then continue at ``rate`` (None: the config's).
+
+    Adam's first steps move every weight by about the learning rate whatever its gradient (the
+    update is m / sqrt(v), +-1 for one sample), so a resume that stepped at once, at the config's
+    initial rate of 1e-3 besides, undid its checkpoint: early terminations went from 3.0% back to
+    6.7% per step and took 150 iterations to recover (the 170-iteration resume of 2026-12-22).
+    At rate 0 the iterations only fill the moments (the adaptive schedule keeps 0: it scales the
+    rate), and the steps then start at the rate the export ended with. Returns the iterations run."""
+    resume_rate = runner.alg.learning_rate if rate is None else rate
+    _set_learning_rate(runner, 0.0)
+    runner.learn(ADAM_WARMUP_ITERATIONS)
+    runner.current_learning_iteration += 1  # rsl-rl leaves it at the last finished iteration
+    _set_learning_rate(runner, resume_rate)
+    return ADAM_WARMUP_ITERATIONS
 
 
 def _any_rank(flag: bool, device: torch.device) -> bool:
