@@ -18,15 +18,20 @@ CONFIG = {"attempts": 2, "min_window_s": 2.0}
 HUMANOID_WEIGHT_N = 640.0  # the default humanoid's mass (65.2 kg) times g
 
 
-def _assert_contact_forces_are_physical(arrays) -> None:
-    """A recorded item's contact forces: stored in float16, the ground carries each standing
-    humanoid's weight on average, and the partners' forces on each other cancel (third law)."""
-    for name in CONTACT_ARRAYS:
-        assert arrays[name].dtype == np.float16 and arrays[name].shape == (arrays["joint_angles"].shape[0], 2, 24, 3)
-    support = arrays["ground_force_w"][..., 2].astype(np.float64).sum(-1).mean(0)  # (H,) N
+def _assert_contact_forces_are_physical(items: list[dict]) -> None:
+    """Recorded items' contact forces: stored in float16, the ground carries each humanoid's weight
+    on average, and the partners' forces on each other cancel (third law). The forces are the last
+    substep's, which swing between 0 and 2.5 times the weight in the first steps after a reset (the
+    feet settle), so the weight is checked over every item's steps after the first 0.1 s."""
+    settled = []
+    for arrays in items:
+        for name in CONTACT_ARRAYS:
+            assert arrays[name].dtype == np.float16 and arrays[name].shape == (arrays["joint_angles"].shape[0], 2, 24, 3)
+        settled.append(arrays["ground_force_w"][3:, :, :, 2].astype(np.float64).sum(-1))  # (T - 3, H) N
+        partner = arrays["partner_force_w"].astype(np.float64)
+        assert np.abs(partner.sum((1, 2))).max() <= 1.0 + 2e-3 * np.abs(partner).max()
+    support = np.concatenate(settled).mean(0)  # (H,) N
     assert (np.abs(support / HUMANOID_WEIGHT_N - 1.0) < 0.35).all(), support
-    partner = arrays["partner_force_w"].astype(np.float64)
-    assert np.abs(partner.sum((1, 2))).max() <= 1.0 + 2e-3 * np.abs(partner).max()
 
 
 def _items(count: int = 7) -> list[DemoItem]:
@@ -192,7 +197,7 @@ def test_generated_demos_replay_exactly_and_a_killed_job_resumes_to_the_same_sha
     # A demo replays exactly: its actions from its first state give its states.
     tracker = SamplingTracker(SamplingTrackerConfig(samples=8, elites=2), threads=1)
     record, arrays = records[0]
-    _assert_contact_forces_are_physical(arrays)
+    _assert_contact_forces_are_physical([arrays for _, arrays in records])
     first = tracker.engine.initial_state(**{k: np.asarray(arrays[k][0], np.float64) for k in STATE_ARRAYS})
     _, physics, _ = tracker.engine.advance(first, np.asarray(arrays["pd_targets"], np.float64)[None, :-1])
     replayed = tracker.engine.coordinates(physics[0])
@@ -268,7 +273,7 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     clip = short_clips[0].name
     assert (clip, 0) in by_attempt and (clip, 1) in by_attempt, sorted(by_attempt)
     assert not np.array_equal(by_attempt[(clip, 0)]["pd_targets"], by_attempt[(clip, 1)]["pd_targets"])
-    _assert_contact_forces_are_physical(by_attempt[(clip, 0)])
+    _assert_contact_forces_are_physical(list(by_attempt.values()))
     run(tmp_path / "killed", stop_after_attempts=2)  # 4 attempts in 3 worlds: killed after two were written
     run(tmp_path / "killed")
     assert _checksums(tmp_path / "killed") == _checksums(tmp_path / "whole")
