@@ -246,6 +246,10 @@ def test_two_ppo_iterations_and_the_checkpoint_reloads_to_the_same_actions(tmp_p
     args.ppo.hidden_dims = (32, 32)
     assert run_train_tracker(args) == 0
     assert (tmp_path / "run" / "tracker.pt").is_file() and (tmp_path / "run" / "scalars.jsonl").stat().st_size > 0
+    from envs.rsl_rl_env import read_scalars
+
+    kl = read_scalars(tmp_path / "run")["Loss/kl"]  # what the adaptive schedule steers by, logged per update
+    assert [step for step, _ in kl] == [0, 1] and all(value > 0 for _, value in kl)
     obs = {"policy": torch.randn(5, 934)}
     from tensordict import TensorDict
 

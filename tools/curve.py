@@ -24,13 +24,14 @@ TERMINATION_TAG = "Termination/far_from_reference"
 LEARNING_RATE_TAG = "Loss/learning_rate"
 VALUE_LOSS_TAG = "Loss/value"
 ACTION_STD_TAG = "Policy/mean_std"
+KL_TAG = "Loss/kl"
 REWARD_TERM_PREFIX = "Reward/"
 
 
 @dataclass
 class PlotTrainingArgs:
-    """Plot reward, episode length, early terminations, env steps/s, learning rate, value loss,
-    action std and each reward term over iterations; summarise them as JSON."""
+    """Plot reward, episode length, early terminations, env steps/s, learning rate, the updates'
+    KL, value loss, action std and each reward term over iterations; summarise them as JSON."""
 
     runs: Annotated[tuple[Path, ...], tyro.conf.Positional]
     """training log directories, or their scalars.jsonl files; several: one line each"""
@@ -81,12 +82,13 @@ def plot_curves(runs: dict[str, dict[str, list[tuple[int, float]]]], out: Path, 
         (TERMINATION_TAG, "early terminations per humanoid step", "linear"),
         (THROUGHPUT_TAG, "env steps / s", "linear"),
         (LEARNING_RATE_TAG, "learning rate (adaptive KL schedule)", "log"),
+        (KL_TAG, "KL per update (summed over the actions)", "log"),
         (VALUE_LOSS_TAG, "value loss", "log"),
         (ACTION_STD_TAG, "action std (action units)", "linear"),
         (REWARD_TERM_PREFIX, "reward terms (weighted, mean per step)", "linear"),
     ]
-    columns = 4
-    figure, grid = plt.subplots(2, columns, figsize=(4.6 * columns, 7.2))
+    columns = 3
+    figure, grid = plt.subplots(3, columns, figsize=(4.6 * columns, 10.8))
     axes = grid.flatten()
     styles = ("-", "--", ":", "-.")
     for axis, (tag, label, scale) in zip(axes, panels):

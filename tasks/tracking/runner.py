@@ -18,6 +18,31 @@ class TrackerRunner(OnPolicyRunner):
     def __init__(self, env, train_cfg: dict, checkpoint_infos: dict, log_dir: str | None = None, device: str = "cpu"):
         self.checkpoint_infos = checkpoint_infos
         super().__init__(env, train_cfg, log_dir=log_dir, device=device)
+        self._log_update_kl()
+
+    def _log_update_kl(self) -> None:
+        """Log ``Loss/kl``: the mean over an update's mini-batches of the KL divergence (summed over
+        the actions) between the rollout's policy and the policy being updated, which rsl-rl's
+        adaptive schedule compares with ``desired_kl`` but keeps to itself. Recorded where PPO
+        computes it (only under the adaptive schedule), read once per update."""
+        actor, update = self.alg.actor, self.alg.update
+        kl_divergence = actor.get_kl_divergence
+        kl_means: list[torch.Tensor] = []
+
+        def recorded_kl_divergence(*args, **kwargs):
+            kl = kl_divergence(*args, **kwargs)
+            kl_means.append(kl.detach().mean())
+            return kl
+
+        def update_with_kl() -> dict[str, float]:
+            kl_means.clear()
+            losses = update()
+            if kl_means:
+                losses["kl"] = float(torch.stack(kl_means).mean())  # the losses are host numbers already
+            return losses
+
+        actor.get_kl_divergence = recorded_kl_divergence
+        self.alg.update = update_with_kl
 
     def _configure_multi_gpu(self) -> None:
         # rsl-rl's only hook for the process group, and it supports NCCL on "cuda:<local rank>"
