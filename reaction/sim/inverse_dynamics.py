@@ -254,7 +254,10 @@ def library_joint_torques(
             frames_in_batch = 0
         batches[-1].append(index)
         frames_in_batch += clip.num_frames
-    frame_physics = _WarpFramePhysics(model, support, device, frames_per_batch) if device.type == "cuda" else None
+    frame_physics = None
+    if device.type == "cuda":  # as many worlds as the largest batch has frames, not the cap: 120 kB each
+        largest = max((sum(clips[i].num_frames for i in batch) for batch in batches), default=1)
+        frame_physics = _WarpFramePhysics(model, support, device, largest)
 
     def batch_torques(batch: list[int]) -> list[np.ndarray]:
         qpos, qvel, qacc = _generalized_motion([clips[i] for i in batch], smooth_s)
