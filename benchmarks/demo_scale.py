@@ -61,6 +61,9 @@ class DemoScaleArgs:
     solver's kernels and the tracker's Torch work"""
     profile_after_steps: int = 1500
     """control steps before the profiled ones: mid-job, worlds in motion"""
+    check_lead: int = 0
+    """steps before each check at which its view of the failures is copied to the host without
+    waiting (``generate_demos_rl``'s ``check_lead``; 0: read at the check)"""
 
 
 def synthetic_clips(count: int, min_s: float, max_s: float, seed: int = 0) -> list:
@@ -251,7 +254,7 @@ def run(args: DemoScaleArgs) -> dict:
             profiler.step()
 
     generate_demos_rl(clips, args.out, config, args.tracker, device=args.device, num_worlds=args.num_worlds, action_noise=1.0, progress=progress,
-                      timings=timings, on_step=on_step)  # fmt: skip
+                      timings=timings, on_step=on_step, check_lead=args.check_lead)  # fmt: skip
     if profiler is not None:
         profiler.stop()
     report(final=True)

@@ -283,14 +283,20 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     assert not (tmp_path / "bad").exists()
 
 
-def test_a_resumed_rl_job_replays_the_schedule_so_attempts_keep_their_worlds(tmp_path):
+@pytest.mark.parametrize(("schedule", "threshold_m", "kill_after"), [({}, 0.03, 5), ({"check_every": 4, "check_lead": 3}, 0.06, 4)], ids=["every_step", "lead_snapshot"])
+def test_a_resumed_rl_job_replays_the_schedule_so_attempts_keep_their_worlds(tmp_path, monkeypatch, schedule, threshold_m, kill_after):
     """Attempts that end at failures refill their worlds at uneven times; killed after five of
     eight were handed over (four written), the rerun must put the ones left into the worlds the
     uninterrupted run gave them, since a world's index changes the simulation's rounding. A rerun
-    that simply refilled the idle worlds gave another second shard here (killed after 4, 5 or 6)."""
+    that simply refilled the idle worlds gave another second shard here (killed after 4, 5 or 6).
+    Also with checks every 4 steps that see failures as of 3 steps before them (the GPU's way of
+    not waiting at a check), where a written attempt holds its world 3 steps past its failure
+    (held only to its failure, two attempts swapped worlds here): the rerun takes both from the
+    dataset. Worlds can round alike, so the worlds each attempt ran in are compared too."""
     import dataclasses
 
     from reaction.motion.procedural import builtin_clips
+    from tasks.tracking import rl_demos
     from tasks.tracking.demos import DemoJobConfig
     from tasks.tracking.rl_demos import generate_demos_rl
 
@@ -298,19 +304,38 @@ def test_a_resumed_rl_job_replays_the_schedule_so_attempts_keep_their_worlds(tmp
     names, frames = ("wave_and_wave_back", "high_five", "approach_handshake", "push_and_step_back"), (14, 20, 26, 32)
     clips = [dataclasses.replace(c, **{k: getattr(c, k)[:, :n] for k in keys}) for c, n in zip(builtin_clips(list(names)), frames)]
     checkpoint = ROOT / "assets" / "tracker" / "in_progress" / "tracker.pt"
-    config = DemoJobConfig(attempts=2, threshold_m=0.03, min_window_s=0.0, margin_s=0.0, shard_steps=10)
+    config = DemoJobConfig(attempts=2, threshold_m=threshold_m, min_window_s=0.0, margin_s=0.0, shard_steps=10)
+    worlds: dict[str, dict[str, int]] = {}
+    start = rl_demos._RefillingRollout._start
+
+    def recording_start(rollout, started, attempts):
+        worlds.setdefault(run_name, {}).update({attempt.key: world for world, attempt in zip(started, attempts)})
+        return start(rollout, started, attempts)
+
+    monkeypatch.setattr(rl_demos._RefillingRollout, "_start", recording_start)
 
     def run(out, **kwargs):
+        nonlocal run_name
+        run_name = out.name
         return generate_demos_rl(clips, out, config, checkpoint, "cpu", num_worlds=3, **kwargs)
 
-    run(tmp_path / "whole")
-    run(tmp_path / "killed", stop_after_attempts=5)
-    shards = json.loads((tmp_path / "killed" / "manifest.json").read_text())["shards"]
+    run_name = ""
+    run(tmp_path / "whole", **schedule)
+    run(tmp_path / "killed", stop_after_attempts=kill_after, **schedule)
+    manifest = json.loads((tmp_path / "killed" / "manifest.json").read_text())
+    assert manifest["schedule"] == {"check_every": schedule.get("check_every", 1), "check_lead": schedule.get("check_lead", 0)}
+    shards = manifest["shards"]
     steps_run = {attempt: steps for shard in shards for attempt, steps in shard["attempt_steps"].items()}
     assert 0 < len(steps_run) < 8 and steps_run.keys() == {attempt for shard in shards for attempt in shard["attempts"]}
     assert min(steps_run.values()) < min(frames) - 1, "no attempt ended at a failure"
-    run(tmp_path / "killed")
+    worlds.pop("killed")
+    run(tmp_path / "killed")  # the schedule from the dataset
     assert _checksums(tmp_path / "killed") == _checksums(tmp_path / "whole")
+    assert worlds["killed"] and all(worlds["whole"][key] == world for key, world in worlds["killed"].items())
+    if schedule:
+        with pytest.raises(ValueError, match="check_lead"):
+            run(tmp_path / "bad_lead", check_every=4, check_lead=4)
+        assert not (tmp_path / "bad_lead").exists()
 
 
 def test_staggered_rl_attempts_start_inside_the_clip_at_its_reference_state(tmp_path, short_clips):

@@ -7,7 +7,8 @@ the job's attempts ordered by the frames each covers, and the attempts are writt
 whatever order they end in. Worlds are checked every ``check_every`` control steps (on a GPU
 every ``STOP_CHECK_STEPS``, since a check waits for the device; on the CPU, where a check costs
 nothing beside a step, every step), so an attempt may run a few steps past its end; those are
-dropped. The rows of the attempts that are over are copied to the host beside the next step (on a
+dropped. With ``check_lead`` L a check sees the failures as of L steps before it, from a copy
+started then without waiting, so that it need not wait for the steps queued since. The rows of the attempts that are over are copied to the host beside the next step (on a
 GPU into pinned memory, without waiting). Attempts differ by the policy's exploration: each action is
 the actor's mean plus ``action_noise`` times its learned std times a Gaussian draw from the
 attempt's own generator, seeded by the job seed and the attempt's place in the job, so an attempt
@@ -70,6 +71,7 @@ def generate_demos_rl(
     timings: dict[str, float] | None = None,
     on_step: Callable[[PairedSimulation], None] | None = None,
     check_every: int | None = None,
+    check_lead: int | None = None,
 ) -> DemoWriter:
     """Track every (clip, attempt) not yet in ``out`` with the RL tracker and write what it keeps
     (arguments as ``generate_demos``; ``stop_after_attempts`` ends early, as a kill would, once
@@ -83,12 +85,19 @@ def generate_demos_rl(
     reference. ``on_step``, if given, is called with the simulation after every control step (a
     profiler's step, solver statistics).
     ``check_every``: control steps between the checks for attempts that are over (None: every step
-    on the CPU, ``STOP_CHECK_STEPS`` on a GPU); not part of the job, which it leaves the same."""
+    on the CPU, ``STOP_CHECK_STEPS`` on a GPU); not part of the job, which it leaves the same.
+    ``check_lead``: control steps before each check at which the check's view of which attempts
+    left their reference is copied to the host, without waiting, so that on a GPU the check need
+    not wait for the steps queued since (0, the default: read at the check itself); a failure in
+    those last steps is then seen at the following check. Below ``check_every``; a resumed job
+    keeps both values it began with, which its schedule depends on."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
         raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
     if check_every is not None and check_every < 1:
         raise ValueError(f"check_every must be at least 1, got {check_every}")
+    if check_lead is not None and (check_lead < 0 or (check_every is not None and check_lead >= check_every)):
+        raise ValueError(f"check_lead must be non-negative and below check_every, got {check_lead} and {check_every}")
     saved = read_checkpoint(checkpoint)  # refuses a file of another format with a clear error
     # "exploration": how attempts draw their noise; datasets of the earlier per-chunk draws are another job.
     job = {"job": dataclasses.asdict(config), "tracker_source": "rl", "action_noise": action_noise, "num_worlds": num_worlds,
@@ -130,8 +139,12 @@ def generate_demos_rl(
         # nothing beside a step, and an attempt over its end idles until the next one. A resumed
         # job keeps the interval it began with, which its schedule depends on.
         check_every = writer.manifest.get("schedule", {}).get("check_every") or (1 if loaded.env.device.type == "cpu" else STOP_CHECK_STEPS)
-    writer.record("schedule", {"check_every": check_every})
-    rollout = _RefillingRollout(loaded.env, loaded.vec_env, loaded.actor, std, clips, action_noise, config.threshold_m, timings, on_step, check_every)
+    if check_lead is None:
+        check_lead = writer.manifest.get("schedule", {}).get("check_lead", 0)
+    if check_lead >= check_every:
+        raise ValueError(f"check_lead ({check_lead}) must be below check_every ({check_every})")
+    writer.record("schedule", {"check_every": check_every, "check_lead": check_lead})
+    rollout = _RefillingRollout(loaded.env, loaded.vec_env, loaded.actor, std, clips, action_noise, config.threshold_m, timings, on_step, check_every, check_lead)
     timings["setup_s"] += time.perf_counter() - setup_start
 
     writer_failed = []
@@ -218,10 +231,10 @@ class _RefillingRollout:
     device buffers (W, steps, ...) at the attempt's own step, so a check copies the rows of the
     attempts that are over to the host in one transfer per array."""
 
-    def __init__(self, env, vec_env, actor, std, clips, action_noise, threshold_m, timings, on_step, check_every: int):
+    def __init__(self, env, vec_env, actor, std, clips, action_noise, threshold_m, timings, on_step, check_every: int, check_lead: int = 0):
         self.env, self.vec_env, self.actor, self.std, self.clips = env, vec_env, actor, std, clips
         self.action_noise, self.threshold_m, self.timings, self.on_step = action_noise, threshold_m, timings, on_step
-        self.check_every = check_every
+        self.check_every, self.check_lead = check_every, check_lead
         self.success_bodies = device_indices(tuple(SUCCESS_BODIES), env.device)
 
     @torch.inference_mode()
@@ -271,16 +284,28 @@ class _RefillingRollout:
         next_in_queue, step = 0, 0
         handing: list[tuple[int, _Attempt]] = []  # (place to yield, attempt) of the rows being copied to the host
         transfer = None
+        snapshot = None  # (host copy of left_reference, its copy's event) taken check_lead steps before the next check
         while True:
+            if self.check_lead and (step + self.check_lead) % self.check_every == 0 and simulated.any():
+                snapshot = self._left_reference_to_host()
             if step % self.check_every == 0 or (clip_end <= step).all():
                 # A check: the attempts that are over leave their worlds, the next ones start there.
                 copy_start = time.perf_counter()
                 self.timings["simulate_s"] += copy_start - self.simulate_start
-                # Which worlds left their reference (a wait for the device; none to wait for while only written attempts hold worlds).
-                left = self.left_reference.cpu().numpy() if simulated.any() else np.zeros(worlds, dtype=bool)
-                timer.seconds()  # the device has caught up: fold the step events into the total
+                # Which worlds left their reference: read here (a wait for the device; none to wait
+                # for while only written attempts hold worlds), or the snapshot taken check_lead
+                # steps ago (a wait only for the steps before it). A check that all worlds' clip
+                # ends brought forward needs neither: every simulated attempt is over.
+                if not simulated.any() or step % self.check_every != 0:
+                    left = np.zeros(worlds, dtype=bool)
+                elif self.check_lead == 0:
+                    left = self.left_reference.cpu().numpy()
+                    timer.seconds()  # the device has caught up: fold the step events into the total
+                else:
+                    left = self._read_snapshot(snapshot, worlds)
+                snapshot = None
                 ended = [w for w, held in enumerate(holding) if simulated[w] and (clip_end[w] <= step or left[w])]
-                replayed = [w for w, held in enumerate(holding) if held is not None and not simulated[w] and step - held[2] >= held[1].replayed_steps]
+                replayed = [w for w, held in enumerate(holding) if held is not None and not simulated[w] and step - held[2] >= self._steps_held(held[1])]
                 lengths = [min(step - holding[w][2], holding[w][1].steps) for w in ended]
                 self.timings["attempt_pair_steps"] += sum(lengths)
                 transfer = self._copy_to_host(ended, lengths)
@@ -309,15 +334,50 @@ class _RefillingRollout:
                 handing, transfer = [], None
             step += 1
 
+    def _steps_held(self, attempt: _Attempt) -> int:
+        """How long a written attempt held its world before the check that ended it was due: to
+        its clip's end, or past the step after which a partner left the reference by the
+        ``check_lead`` steps a check's view of the failures lags behind it."""
+        if attempt.replayed_steps >= attempt.steps:
+            return attempt.steps
+        return min(attempt.steps, attempt.replayed_steps + self.check_lead)
+
+    def _to_device(self, values: list, dtype: torch.dtype = torch.long) -> torch.Tensor:
+        """Host numbers onto the device without waiting for it: a copy from pageable memory waits
+        for the device's queue, one from pinned memory is queued like a launch."""
+        host = torch.tensor(values, dtype=dtype)
+        if self.env.device.type != "cuda":
+            return host
+        return host.pin_memory().to(self.env.device, non_blocking=True)
+
+    def _left_reference_to_host(self):
+        """Start copying which worlds left their reference to the host: (host tensor, event or None)."""
+        if self.env.device.type != "cuda":
+            return self.left_reference.clone(), None
+        host = torch.empty(self.left_reference.shape, dtype=torch.bool, pin_memory=True)
+        host.copy_(self.left_reference, non_blocking=True)
+        event = torch.cuda.Event()
+        event.record()
+        return host, event
+
+    @staticmethod
+    def _read_snapshot(snapshot, worlds: int) -> np.ndarray:
+        if snapshot is None:  # no world held an attempt to simulate when it was due
+            return np.zeros(worlds, dtype=bool)
+        host, event = snapshot
+        if event is not None:
+            event.synchronize()
+        return host.numpy().copy()
+
     def _start(self, worlds: list[int], attempts: list[_Attempt]) -> None:
         env, device = self.env, self.env.device
-        ids = torch.as_tensor(worlds, device=device)
+        ids = self._to_device(worlds)
         mask = torch.zeros(env.num_worlds, dtype=torch.bool, device=device)
         mask[ids] = True
         clip_ids = env.clip_ids.clone()
-        clip_ids[ids] = torch.as_tensor([a.clip for a in attempts], device=device)
+        clip_ids[ids] = self._to_device([a.clip for a in attempts])
         times = env.clip_time.clone()
-        times[ids] = torch.as_tensor([a.first_frame / self.clips[a.clip].fps for a in attempts], dtype=times.dtype, device=device)
+        times[ids] = self._to_device([a.first_frame / self.clips[a.clip].fps for a in attempts], dtype=times.dtype)
         self.obs = env.start_clips(clip_ids, times, world_mask=mask)
         for world, attempt in zip(worlds, attempts):  # one draw per attempt: its noise does not depend on its world
             generator = torch.Generator(device=device).manual_seed(attempt.seed)
@@ -360,7 +420,7 @@ class _RefillingRollout:
         if not worlds:
             return None
         device = self.env.device
-        ids = torch.as_tensor(worlds, device=device)
+        ids = self._to_device(worlds)
         longest = max(lengths)
         rows = {name: values[ids, :longest] for name, values in self.buffers.items()}
         rows["distance"] = self.distance[ids, : longest + 1]
