@@ -8,8 +8,9 @@ whatever order they end in. Worlds are checked every ``check_every`` control ste
 every ``STOP_CHECK_STEPS``, since a check waits for the device; on the CPU, where a check costs
 nothing beside a step, every step), so an attempt may run a few steps past its end; those are
 dropped. With ``check_lead`` L a check sees the failures as of L steps before it, from a copy
-started then without waiting, so that it need not wait for the steps queued since. The rows of the attempts that are over are copied to the host beside the next step (on a
-GPU into pinned memory, without waiting). Attempts differ by the policy's exploration: each action is
+started then without waiting, so that it need not wait for the steps queued since. The rows of
+the attempts that are over are copied to the host beside the next step (on a GPU into pinned
+memory, without waiting). Attempts differ by the policy's exploration: each action is
 the actor's mean plus ``action_noise`` times its learned std times a Gaussian draw from the
 attempt's own generator, seeded by the job seed and the attempt's place in the job, so an attempt
 is the same whatever ran beside it or before it in its world (a reset clears the solver's warm
