@@ -35,6 +35,7 @@ import torch
 
 from reaction.humanoid import skeleton as sk
 from reaction.math.rotations import quat_conjugate, quat_mul, quat_to_axis_angle
+from reaction.metrics.balance import smooth_in_time
 from reaction.motion.clip import InteractionClip
 from reaction.sim.mujoco_rollout import COORDS, VELOCITIES, MujocoRollout
 from reaction.sim.paired import HUMANOIDS_PER_WORLD
@@ -140,12 +141,8 @@ def _generalized_motion(clips: list[InteractionClip], smooth_s: float) -> tuple[
     def difference(values: np.ndarray) -> np.ndarray:  # central inside a clip, one-sided at its ends (np.gradient's)
         return (values[after] - values[before]) / span_s
 
-    def smooth(values: np.ndarray) -> np.ndarray:  # a Gaussian in time, each clip's edges held (smooth_in_time's)
-        sigma_frames = smooth_s * fps
-        radius = int(np.ceil(4.0 * sigma_frames))
-        kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma_frames) ** 2)
-        kernel /= kernel.sum()
-        return sum(weight * values[np.clip(frames + shift, first, last)] for shift, weight in zip(range(-radius, radius + 1), kernel))
+    def smooth(values: np.ndarray) -> np.ndarray:
+        return smooth_in_time(values, smooth_s * fps, lengths)
 
     # Velocities in MuJoCo's tangent space (root linear in the world frame, angular in the body
     # frame, as mj_differentiatePos gives them), central differences.
