@@ -370,3 +370,47 @@ def test_bench_commands_write_their_json(tmp_path):
     assert json.loads((tmp_path / "sim.json").read_text())["pair_steps_per_s"] > 0
     assert main(["bench", "motion", "--num-envs", "64", "--repeats", "2", "--out", str(tmp_path / "motion.json")]) == 0
     assert json.loads((tmp_path / "motion.json").read_text())["queries_per_s"] > 0
+
+
+def test_foot_placement_moves_the_swinging_foot_by_the_gain_times_the_capture_point_error():
+    """A humanoid 3 cm ahead of its reference mid-step: the hip offsets that its perturbed children
+    get move the swinging ankle (forward kinematics at the reference pose) by gain x its capture-point
+    error, and leave the planted leg and each parent's unperturbed child as they were."""
+    from reaction.humanoid import skeleton as sk
+    from tasks.tracking.sampling import SWING_SPEED_M_S, SamplingTracker, SamplingTrackerConfig, _Search
+
+    gain, samples = 0.8, 4
+    tracker = SamplingTracker(SamplingTrackerConfig(samples=samples, elites=2, foot_placement_gain=gain), threads=1)
+    try:
+        clip = builtin_clips(["approach_handshake"])[0]
+        ankles = [sk.body_index("L_Ankle"), sk.body_index("R_Ankle")]
+        speed = np.linalg.norm(clip.body_lin_vel_w[0][:, ankles, :2], axis=-1)  # (T, foot), the actor's
+        swinging = (speed > SWING_SPEED_M_S[1]) & (speed[:, ::-1] < SWING_SPEED_M_S[0])
+        frame = int(np.flatnonzero(swinging.any(-1))[0]) - 1  # the step aimed at is mid-swing
+        foot = int(swinging[frame + 1].argmax())
+        shift = np.array([[0.03, 0.0, 0.0], [0.0, 0.0, 0.0]])
+        state = tracker.engine.initial_state(
+            clip.root_pos_w[:, frame] + shift, clip.root_quat_w[:, frame], clip.joint_angles[:, frame],
+            clip.body_lin_vel_w[:, frame, 0], clip.body_ang_vel_w[:, frame, 0], clip.joint_velocities[:, frame],
+        )  # fmt: skip
+        search = _Search(index=0, clip=clip, rng=np.random.default_rng(0), base_targets=np.zeros(0), first=state,
+                         elites=state.take([0, 0]), elite_plans=np.zeros(0), given_up=np.zeros(2, dtype=bool), start_time=0.0, frame=frame)  # fmt: skip
+        parents = np.arange(samples)[None] % 2
+        target_frames = frame + 1 + np.arange(3)[None]
+        offsets = tracker._foot_placement_offsets([search], state.take([0] * samples), target_frames, np.ones((1, 3), dtype=bool), parents)
+        assert offsets.shape == (1, samples, 3, 2, NUM_DOFS)
+        assert not offsets[0, :2].any(), "each parent's unperturbed child keeps its plan"
+        assert not offsets[0, :, :, 1].any(), "the reactor is on its reference"
+        coordinates = tracker.engine.coordinates(state.physics)
+        omega = np.sqrt(9.81 / clip.root_pos_w[0, frame, 2])
+        capture_error = (coordinates.root_pos_w[0, 0] - clip.root_pos_w[0, frame]) + (coordinates.root_lin_vel_w[0, 0] - clip.body_lin_vel_w[0, frame, 0]) / omega
+        kinematics = tracker.kinematics[0]
+        pose = [torch.from_numpy(getattr(clip, name)[0, frame]).double() for name in ("root_pos_w", "root_quat_w", "joint_angles")]
+        before, _ = kinematics.forward(*pose)
+        after, _ = kinematics.forward(pose[0], pose[1], pose[2] + torch.from_numpy(offsets[0, 2, 0, 0]))
+        moved = (after - before).numpy()
+        np.testing.assert_allclose(moved[ankles[foot], :2], gain * capture_error[:2], atol=0.15 * gain * np.abs(capture_error[:2]).max())
+        planted_hip = sk.dof_slice(("L_Hip", "R_Hip")[1 - foot])
+        assert not offsets[0, :, 0, 0, planted_hip].any(), "the planted leg keeps its targets"
+    finally:
+        tracker.close()

@@ -132,6 +132,13 @@ class SamplingTrackerConfig:
     polygon of one edge (salsa 60_02's lead, 0.7-1.4 s in: toes 3-9 cm up, on one heel, fallen at 1.45 s).
     Off: on the salsa 4-s test it kept partners up 2.94 s at 100 and 2.86 s at 300 against 3.02 s
     without (seed 0, the first planted-feet conversion)"""
+    foot_placement_gain: float = 0.0
+    """m of swing-foot displacement per m of the pelvis's capture-point error (simulated minus
+    reference, horizontal: position plus velocity over sqrt(g / height)) of each kept state, turned
+    into hip offsets for its perturbed children by the swing leg's Jacobian while the reference foot
+    swings: a humanoid drifting ahead of its reference steps further ahead to catch itself, as
+    SIMBICON's swing-hip feedback does (Yin et al. 2007). Off: on the salsa 4-s test it kept
+    partners up 2.76 s at 0.5 and 2.92 s at 1.0 against 2.88 s without (seeds 0 and 1)"""
     backtrack_windows: int = 0
     """on a failure (every kept state has a partner farther than ``failure_distance_m`` from its
     reference), the search goes back this many windows and searches again with new draws, as
@@ -163,6 +170,8 @@ class SamplingTrackerConfig:
             raise ValueError(
                 f"backtrack windows and max backtracks must be >= 0 and the failure distance positive, got {self.backtrack_windows}, {self.max_backtracks}, {self.failure_distance_m}"
             )
+        if self.foot_placement_gain < 0:
+            raise ValueError(f"foot placement gain must be >= 0, got {self.foot_placement_gain}")
         if self.partner_cost_saturation <= 0:
             raise ValueError(f"partner cost saturation must be positive, got {self.partner_cost_saturation}")
 
@@ -181,6 +190,12 @@ class SamplingResult:
     wall_s: float
     backtracks: int = 0  # times the search went back (``backtrack_windows``)
 
+
+FOOT_PLACEMENT_MAX_RAD = 0.3
+"""largest hip hinge offset the foot placement feedback gives (rad)"""
+SWING_SPEED_M_S = (0.15, 0.45)
+"""reference ankle speeds (m/s, horizontal) between which the foot placement fades in: a planted
+foot's ankle moves at a few cm/s in mocap, a swinging one at 0.5-2 m/s"""
 
 GPU_WORLDS_PER_BATCH = 4096
 """worlds a GPU batch of searches fills by default: a small batch leaves the card latency-bound
@@ -493,6 +508,8 @@ class SamplingTracker:
         offsets = self._plan_offsets(plans.reshape(C * S, *plans.shape[2:]), horizon).reshape(C, S, horizon, H, D)
         base = np.stack([search.base_targets[target_frames[c]] for c, search in enumerate(searches)])  # (C, horizon, H, D)
         start = WorldState.concatenate([search.elites.take(parents[c]) for c, search in enumerate(searches)])
+        if cfg.foot_placement_gain > 0:
+            offsets = offsets + self._foot_placement_offsets(searches, start, target_frames, in_clip, parents)
         targets = base[:, None] + offsets  # (C, S, horizon, H, D)
         clock = self._split("sample_s", clock)
         on_device = self.engine_name == "simulation"
@@ -539,6 +556,64 @@ class SamplingTracker:
             if progress is not None and search.frame > search.furthest_frame:
                 progress(search.frame - search.furthest_frame)
             search.furthest_frame = max(search.furthest_frame, search.frame)
+
+    def _foot_placement_offsets(
+        self, searches: list[_Search], start: WorldState, target_frames: np.ndarray, in_clip: np.ndarray, parents: np.ndarray
+    ) -> np.ndarray:
+        """(C, S, horizon, H, D) hip offsets that move each swinging foot by ``foot_placement_gain``
+        times its humanoid's capture-point error in the start state of each sample (``start``,
+        C * S states); zero on every parent's unperturbed child, which keeps its plan as it was."""
+        cfg = self.config
+        C, S = parents.shape
+        H, D, horizon = HUMANOIDS_PER_WORLD, sk.NUM_DOFS, target_frames.shape[1]
+        frame = np.array([search.frame for search in searches])
+        clips = [search.clip for search in searches]
+        ref_root_pos = np.stack([clip.root_pos_w[:, f] for clip, f in zip(clips, frame)])  # (C, H, 3)
+        ref_root_vel = np.stack([clip.body_lin_vel_w[:, f, 0] for clip, f in zip(clips, frame)])
+        c = self.engine.coordinates(start.physics)
+        root_pos = c.root_pos_w.reshape(C, S, H, 3)
+        root_vel = c.root_lin_vel_w.reshape(C, S, H, 3)
+        omega = np.sqrt(GRAVITY_M_S2 / np.clip(ref_root_pos[..., 2], 0.1, None))[:, None, :, None]  # (C, 1, H, 1)
+        capture_error = (root_pos - ref_root_pos[:, None]) + (root_vel - ref_root_vel[:, None]) / omega
+        foot_shift = cfg.foot_placement_gain * capture_error[..., :2]  # (C, S, H, 2) m, horizontal
+        # Horizontal ankle motion per radian of each hip hinge at the reference pose, by differences.
+        ref_pose = [
+            torch.from_numpy(np.stack([getattr(clip, name)[:, f] for clip, f in zip(clips, frame)])).double()
+            for name in ("root_pos_w", "root_quat_w", "joint_angles")
+        ]  # (C, H, ...)
+        hips = [sk.dof_slice(name) for name in ("L_Hip", "R_Hip")]
+        ankles = [sk.body_index(name) for name in ("L_Ankle", "R_Ankle")]
+        step_rad = 1e-3
+        moves = torch.zeros(7, D, dtype=torch.float64, device=self.scoring_device)  # none, then each of the 6 hip hinges
+        moves[1 + np.arange(6), np.r_[hips[0], hips[1]]] = step_rad
+        jacobian = np.zeros((C, H, 2, 2, 3))  # (C, H, foot, xy, hinge)
+        for h, kinematics in enumerate(self.kinematics):
+            perturbed = ref_pose[2][:, h, None].to(self.scoring_device) + moves  # (C, 7, D)
+            root_pos_h = ref_pose[0][:, h, None].expand(C, 7, 3).to(self.scoring_device)
+            root_quat_h = ref_pose[1][:, h, None].expand(C, 7, 4).to(self.scoring_device)
+            body_pos, _ = kinematics.forward(root_pos_h, root_quat_h, perturbed)
+            for foot in range(2):
+                ankle = body_pos[:, :, ankles[foot], :2].cpu().numpy()  # (C, 7, 2)
+                moved = ankle[:, 1 + 3 * foot : 4 + 3 * foot]  # (C, 3, 2)
+                jacobian[:, h, foot] = np.moveaxis((moved - ankle[:, :1]) / step_rad, 1, 2)
+        # Damped least squares: the smallest hinge change that moves the foot by the shift.
+        damping_m2 = 1e-3
+        jjt = jacobian @ np.swapaxes(jacobian, -1, -2) + damping_m2 * np.eye(2)  # (C, H, foot, 2, 2)
+        solve = np.swapaxes(jacobian, -1, -2) @ np.linalg.inv(jjt)  # (C, H, foot, 3, 2)
+        hinge_shift = np.einsum("chfkx,cshx->cshfk", solve, foot_shift)  # (C, S, H, foot, 3)
+        hinge_shift = np.clip(hinge_shift, -FOOT_PLACEMENT_MAX_RAD, FOOT_PLACEMENT_MAX_RAD)
+        # A foot swings where its reference ankle moves; the offset fades in and out with that speed.
+        ankle_speed = np.stack([
+            np.linalg.norm(clip.body_lin_vel_w[:, f][:, :, ankles, :2], axis=-1) for clip, f in zip(clips, target_frames)
+        ])  # fmt: skip  # (C, H, horizon, foot)
+        swing = np.clip((ankle_speed - SWING_SPEED_M_S[0]) / (SWING_SPEED_M_S[1] - SWING_SPEED_M_S[0]), 0.0, 1.0)
+        swing = np.moveaxis(swing, 2, 1) * in_clip[:, :, None, None]  # (C, horizon, H, foot)
+        offsets = np.zeros((C, S, horizon, H, D))
+        for foot, hip in enumerate(hips):
+            offsets[..., hip] = swing[:, None, :, :, foot, None] * hinge_shift[:, :, None, :, foot]
+        unperturbed = np.arange(S)[None] < np.array([len(search.elites) for search in searches])[:, None]  # (C, S)
+        offsets[unperturbed] = 0.0
+        return offsets
 
     def _split(self, part: str, since: float) -> float:
         now = time.perf_counter()
