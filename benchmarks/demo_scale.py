@@ -61,9 +61,9 @@ class DemoScaleArgs:
     solver's kernels and the tracker's Torch work"""
     profile_after_steps: int = 1500
     """control steps before the profiled ones: mid-job, worlds in motion"""
-    check_lead: int = 0
+    check_lead: int | None = None
     """steps before each check at which its view of the failures is copied to the host without
-    waiting (``generate_demos_rl``'s ``check_lead``; 0: read at the check)"""
+    waiting (``generate_demos_rl``'s ``check_lead``; None: the job's default, 0 reads at the check)"""
 
 
 def synthetic_clips(count: int, min_s: float, max_s: float, seed: int = 0) -> list:

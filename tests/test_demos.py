@@ -260,10 +260,13 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
         return generate_demos_rl(short_clips, out, config, checkpoint, "cpu", num_worlds=3, **kwargs)
 
     timings: dict[str, float] = {}
-    run(tmp_path / "whole", timings=timings)
+    during: list[tuple[float, float]] = []  # the physics totals as the job runs (a killed job's last report)
+    run(tmp_path / "whole", timings=timings, on_step=lambda sim: during.append((timings["physics_s"], timings["simulated_pair_steps"])))
     # The solver's own time is part of the simulate loop's; 4 attempts in chunks of 3 worlds.
     assert 0 < timings["physics_s"] < timings["simulate_s"]
     assert timings["simulated_pair_steps"] > 0 and timings["simulated_pair_steps"] % 3 == 0
+    assert 0 < during[len(during) // 2][0] < timings["physics_s"] and during == sorted(during)
+    assert during[len(during) // 2][1] == 3 * (len(during) // 2)  # the steps before that step's check
     dataset = DemoDataset(tmp_path / "whole")
     assert dataset.manifest["tracker"].startswith("rl:") and dataset.verify() == []
     records = list(dataset.items())

@@ -189,6 +189,7 @@ class PhysicsTimer:
         self._host_s = 0.0
         self._host_start = 0.0
         self.steps = 0
+        self.folded_steps = 0  # of ``steps``, those whose time is in the total (all on the CPU)
 
     def start(self) -> None:
         self.steps += 1
@@ -200,6 +201,7 @@ class PhysicsTimer:
     def stop(self) -> None:
         if self._stream is None:
             self._host_s += time.perf_counter() - self._host_start
+            self.folded_steps += 1
             return
         begin, _ = self._events[-1]
         self._events[-1] = (begin, self._stream.record_event(wp.Event(self._stream.device, enable_timing=True)))
@@ -209,7 +211,20 @@ class PhysicsTimer:
         if self._events:
             # Folded into a host total, so a long job keeps no more than one batch of events.
             self._host_s += sum(wp.get_event_elapsed_time(begin, end) for begin, end in self._events) / 1e3
+            self.folded_steps += len(self._events)
             self._events.clear()
+        return self._host_s
+
+    def finished_seconds(self) -> float:
+        """Physics time of the timed steps the device has finished so far (s), without waiting:
+        what a long job can report while its latest steps are still queued."""
+        finished = 0
+        while finished < len(self._events) and self._events[finished][1] is not None and self._events[finished][1].is_complete:
+            finished += 1
+        if finished:
+            self._host_s += sum(wp.get_event_elapsed_time(begin, end) for begin, end in self._events[:finished]) / 1e3
+            self.folded_steps += finished
+            del self._events[:finished]
         return self._host_s
 
 

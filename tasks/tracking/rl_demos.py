@@ -89,9 +89,10 @@ def generate_demos_rl(
     on the CPU, ``STOP_CHECK_STEPS`` on a GPU); not part of the job, which it leaves the same.
     ``check_lead``: control steps before each check at which the check's view of which attempts
     left their reference is copied to the host, without waiting, so that on a GPU the check need
-    not wait for the steps queued since (0, the default: read at the check itself); a failure in
-    those last steps is then seen at the following check. Below ``check_every``; a resumed job
-    keeps both values it began with, which its schedule depends on."""
+    not wait for the steps queued since (None: ``STOP_CHECK_LEAD_STEPS`` on a GPU, at most
+    ``check_every`` - 1, and 0 on the CPU, where a check reads at once); a failure in those last
+    steps is then seen at the following check. Below ``check_every``; a resumed job keeps both
+    values it began with, which its schedule depends on."""
     config.check()
     if num_worlds < 1 or action_noise < 0:
         raise ValueError(f"--num-worlds must be at least 1 and --action-noise non-negative, got {num_worlds}, {action_noise}")
@@ -141,7 +142,11 @@ def generate_demos_rl(
         # job keeps the interval it began with, which its schedule depends on.
         check_every = writer.manifest.get("schedule", {}).get("check_every") or (1 if loaded.env.device.type == "cpu" else STOP_CHECK_STEPS)
     if check_lead is None:
-        check_lead = writer.manifest.get("schedule", {}).get("check_lead", 0)
+        schedule = writer.manifest.get("schedule", {})
+        if "check_lead" in schedule or "check_every" in schedule:  # datasets from before check_lead read at the check
+            check_lead = schedule.get("check_lead", 0)
+        else:
+            check_lead = 0 if loaded.env.device.type == "cpu" else min(STOP_CHECK_LEAD_STEPS, check_every - 1)
     if check_lead >= check_every:
         raise ValueError(f"check_lead ({check_lead}) must be below check_every ({check_every})")
     writer.record("schedule", {"check_every": check_every, "check_lead": check_lead})
@@ -202,6 +207,11 @@ def start_frame(clip: InteractionClip, attempt: int, config: DemoJobConfig, stag
 
 STOP_CHECK_STEPS = 15
 """control steps between the checks for attempts that are over on a GPU (each check waits for the device)"""
+STOP_CHECK_LEAD_STEPS = 2
+"""control steps before a GPU check at which its copy of the failures starts. On an H200 (1,000
+clips x 10 attempts kept whole, 4096 worlds, benchmarks/results/h200_demo_scale_1000_keepall_lead*.json)
+the job took 51.8 s with 2 against 55.9 s reading at the check: the checks' waits fell from 7.1 to
+2.1 s, the simulation's own time rose by 3.8 s"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -257,6 +267,9 @@ class _RefillingRollout:
         self.attempt_step = torch.zeros(worlds, dtype=torch.long, device=device)
         self.world_ids = torch.arange(worlds, device=device)
         self.left_reference = torch.zeros(worlds, dtype=torch.bool, device=device)
+        # The physics totals are kept up to date at every check, so that a job killed on its way
+        # (a benchmark's time limit) has reported its solver time so far.
+        self.physics_before = self.timings["physics_s"], self.timings["simulated_pair_steps"]
         with sim.time_physics() as timer:
             try:
                 yield from self._run(queue, timer)
@@ -265,8 +278,12 @@ class _RefillingRollout:
                     torch.cuda.synchronize(device)
                 if self.simulate_start is not None:
                     self.timings["simulate_s"] += time.perf_counter() - self.simulate_start
-                self.timings["physics_s"] += timer.seconds()
-                self.timings["simulated_pair_steps"] += timer.steps * worlds
+                self._report_physics(timer, timer.seconds())
+
+    def _report_physics(self, timer, seconds: float) -> None:
+        physics_s, pair_steps = self.physics_before
+        self.timings["physics_s"] = physics_s + seconds
+        self.timings["simulated_pair_steps"] = pair_steps + timer.folded_steps * self.env.num_worlds
 
     def _run(self, queue: list[_Attempt], timer):
         """The control steps and checks of ``run``; ``timer`` is the simulation's physics timer.
@@ -301,9 +318,10 @@ class _RefillingRollout:
                     left = np.zeros(worlds, dtype=bool)
                 elif self.check_lead == 0:
                     left = self.left_reference.cpu().numpy()
-                    timer.seconds()  # the device has caught up: fold the step events into the total
+                    self._report_physics(timer, timer.seconds())  # the device has caught up: no wait
                 else:
                     left = self._read_snapshot(snapshot, worlds)
+                    self._report_physics(timer, timer.finished_seconds())
                 snapshot = None
                 ended = [w for w, held in enumerate(holding) if simulated[w] and (clip_end[w] <= step or left[w])]
                 replayed = [w for w, held in enumerate(holding) if held is not None and not simulated[w] and step - held[2] >= self._steps_held(held[1])]
