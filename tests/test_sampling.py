@@ -178,7 +178,7 @@ def test_library_inverse_dynamics_keeps_clips_apart_and_its_gpu_path_agrees_with
     support = _FootSupport(tracker.engine, corner_height_m=0.02)
     # 65 frames in launches of 32 worlds: the last launch partly filled.
     warp_physics = _WarpFramePhysics(_inverse_model(tracker.engine), support, torch.device("cpu"), frames_per_launch=32)
-    warp_torques = support.hinge_torques(warp_physics(*_generalized_motion(clips, smooth_s=0.05))).numpy()
+    warp_torques = support.hinge_torques(warp_physics(*_generalized_motion(clips, smooth_s=0.05, device=torch.device("cpu")))).numpy()
     expected = np.concatenate(together)
     assert np.abs(warp_torques - expected).max() < 1e-5 * np.abs(expected).max()
 

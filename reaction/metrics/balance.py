@@ -95,11 +95,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def smooth_in_time(values: np.ndarray, sigma_frames: float, lengths: np.ndarray | None = None) -> np.ndarray:
+def smooth_in_time(values: np.ndarray | torch.Tensor, sigma_frames: float, lengths: np.ndarray | None = None) -> np.ndarray | torch.Tensor:
     """values (T, ...) convolved along time with a Gaussian of sigma_frames (edges held): mocap
     jitter of a centimetre becomes metres of ZMP after differencing twice at 30 fps. ``lengths``:
     values of several clips one after the other, T = sum(lengths); each clip's edges are held, so
-    that no clip is smoothed into its neighbour."""
+    that no clip is smoothed into its neighbour. A tensor is smoothed on its device."""
     radius = int(np.ceil(4.0 * sigma_frames))
     kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma_frames) ** 2)
     kernel /= kernel.sum()
@@ -107,8 +107,10 @@ def smooth_in_time(values: np.ndarray, sigma_frames: float, lengths: np.ndarray 
     lengths = np.array([T]) if lengths is None else np.asarray(lengths)
     first = np.repeat(np.cumsum(lengths) - lengths, lengths)  # (T,) each frame's clip bounds
     last = first + np.repeat(lengths, lengths) - 1
-    frames = np.arange(T)
-    return sum(weight * values[np.clip(frames + shift, first, last)] for shift, weight in zip(range(-radius, radius + 1), kernel))
+    shifted = np.clip(np.arange(T)[None] + np.arange(-radius, radius + 1)[:, None], first, last)  # (taps, T)
+    if isinstance(values, torch.Tensor):
+        shifted = torch.from_numpy(shifted).to(values.device)
+    return sum(float(weight) * values[rows] for rows, weight in zip(shifted, kernel))
 
 
 def zmp_outside_soles_m(

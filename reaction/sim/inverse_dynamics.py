@@ -113,10 +113,12 @@ class _FootSupport:
         return hinge_qfrc - (through_feet * self.hinge_chain.to(device)).sum(-1)
 
 
-def _generalized_motion(clips: list[InteractionClip], smooth_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(N, nq), (N, nv), (N, nv) float64, N the clips' frames one after the other: the paired
-    model's coordinates of ``clips`` (one frame rate) and their velocities and accelerations,
-    differenced and smoothed in time within each clip."""
+def _generalized_motion(clips: list[InteractionClip], smooth_s: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(N, nq), (N, nv), (N, nv) float64 on ``device``, N the clips' frames one after the other:
+    the paired model's coordinates of ``clips`` (one frame rate) and their velocities and
+    accelerations, differenced and smoothed in time within each clip. On a GPU the differences and
+    the smoothing (a gather per kernel tap) are the card's: on the host they took 0.28 s of every
+    16,384 frames (this project's 2-core CPU), most of a whole library's inverse dynamics there."""
     for clip in clips:
         if clip.num_persons != HUMANOIDS_PER_WORLD:
             raise ValueError(f"{clip.name}: inverse dynamics of the paired world takes two persons, got {clip.num_persons}")
@@ -124,32 +126,33 @@ def _generalized_motion(clips: list[InteractionClip], smooth_s: float) -> tuple[
     if any(clip.fps != fps for clip in clips):
         raise ValueError("the clips of one batch share a frame rate")
     H, dt = HUMANOIDS_PER_WORLD, 1.0 / fps
-    root_pos_w = np.concatenate([clip.root_pos_w for clip in clips], axis=1).astype(np.float64)  # (H, N, 3)
-    root_quat_w = np.concatenate([clip.root_quat_w for clip in clips], axis=1).astype(np.float64)  # (H, N, 4) x, y, z, w
-    joint_angles = np.concatenate([clip.joint_angles for clip in clips], axis=1).astype(np.float64)  # (H, N, D)
+    def gather(name: str) -> torch.Tensor:
+        return torch.from_numpy(np.concatenate([getattr(clip, name) for clip in clips], axis=1)).to(device, torch.float64)
+
+    root_pos_w, root_quat_w, joint_angles = gather("root_pos_w"), gather("root_quat_w"), gather("joint_angles")  # (H, N, ...), x, y, z, w
     N = root_pos_w.shape[1]
-    qpos = np.concatenate([root_pos_w, root_quat_w[..., [3, 0, 1, 2]], joint_angles], axis=-1)  # (H, N, COORDS)
-    qpos = np.moveaxis(qpos, 0, 1).reshape(N, H * COORDS)
+    qpos = torch.cat([root_pos_w, root_quat_w[..., [3, 0, 1, 2]], joint_angles], dim=-1)  # (H, N, COORDS)
+    qpos = qpos.transpose(0, 1).reshape(N, H * COORDS)
     # Each frame's clip bounds, so that differences and the smoothing never reach into a neighbour.
     lengths = np.array([clip.num_frames for clip in clips])
     first = np.repeat(np.cumsum(lengths) - lengths, lengths)
     last = first + np.repeat(lengths, lengths) - 1
     frames = np.arange(N)
     before, after = np.maximum(frames - 1, first), np.minimum(frames + 1, last)
-    span_s = np.maximum(after - before, 1)[:, None] * dt  # (N, 1)
+    span_s = torch.from_numpy(np.maximum(after - before, 1)[:, None] * dt).to(device)  # (N, 1)
+    before, after = torch.from_numpy(before).to(device), torch.from_numpy(after).to(device)
 
-    def difference(values: np.ndarray) -> np.ndarray:  # central inside a clip, one-sided at its ends (np.gradient's)
+    def difference(values: torch.Tensor) -> torch.Tensor:  # central inside a clip, one-sided at its ends (np.gradient's)
         return (values[after] - values[before]) / span_s
 
-    def smooth(values: np.ndarray) -> np.ndarray:
+    def smooth(values: torch.Tensor) -> torch.Tensor:
         return smooth_in_time(values, smooth_s * fps, lengths)
 
     # Velocities in MuJoCo's tangent space (root linear in the world frame, angular in the body
     # frame, as mj_differentiatePos gives them), central differences.
-    quat = torch.from_numpy(root_quat_w)
-    turn_b = quat_to_axis_angle(quat_mul(quat_conjugate(quat[:, before]), quat[:, after])).numpy()
-    qvel = np.concatenate([root_pos_w[:, after] - root_pos_w[:, before], turn_b, joint_angles[:, after] - joint_angles[:, before]], axis=-1)  # (H, N, VELOCITIES)
-    qvel = smooth(np.moveaxis(qvel, 0, 1).reshape(N, H * VELOCITIES) / span_s)
+    turn_b = quat_to_axis_angle(quat_mul(quat_conjugate(root_quat_w[:, before]), root_quat_w[:, after]))
+    qvel = torch.cat([root_pos_w[:, after] - root_pos_w[:, before], turn_b, joint_angles[:, after] - joint_angles[:, before]], dim=-1)  # (H, N, VELOCITIES)
+    qvel = smooth(qvel.transpose(0, 1).reshape(N, H * VELOCITIES) / span_s)
     qacc = smooth(difference(qvel))
     return qpos, qvel, qacc
 
@@ -195,7 +198,7 @@ class _WarpFramePhysics:
             self.data = mujoco_warp.make_data(model, nworld=frames_per_launch, nconmax=0, njmax=0)  # about 120 kB a world
         wp.synchronize_device(str(device))  # made on Warp's stream, used on Torch's
 
-    def __call__(self, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray) -> _FramePhysics:
+    def __call__(self, qpos: torch.Tensor, qvel: torch.Tensor, qacc: torch.Tensor) -> _FramePhysics:
         wp = self._wp
         if self.device.type != "cuda":
             return self._solve(qpos, qvel, qacc)
@@ -203,7 +206,7 @@ class _WarpFramePhysics:
         with wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(self.device)), sync_enter=False):
             return self._solve(qpos, qvel, qacc)
 
-    def _solve(self, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray) -> _FramePhysics:
+    def _solve(self, qpos: torch.Tensor, qvel: torch.Tensor, qacc: torch.Tensor) -> _FramePhysics:
         wp, support, N = self._wp, self.support, self.frames_per_launch
         feet = torch.from_numpy(support.foot_geoms).to(self.device)
         roots = torch.from_numpy(support.root_bodies).to(self.device)
@@ -212,7 +215,7 @@ class _WarpFramePhysics:
             count = min(N, qpos.shape[0] - first)
             for field, values in (("qpos", qpos), ("qvel", qvel), ("qacc", qacc)):
                 target = wp.to_torch(getattr(self.data, field))
-                target[:count] = torch.as_tensor(values[first : first + count], dtype=torch.float32, device=self.device)
+                target[:count] = values[first : first + count]
             self._mjw.inverse(self.model, self.data)
             fields = ("qfrc_inverse", "cdof", "subtree_com", "geom_xpos", "geom_xmat")
             qfrc, cdof, com, xpos, xmat = (wp.to_torch(getattr(self.data, f))[:count].double() for f in fields)
@@ -257,11 +260,11 @@ def library_joint_torques(
         frame_physics = _WarpFramePhysics(model, support, device, largest)
 
     def batch_torques(batch: list[int]) -> list[np.ndarray]:
-        qpos, qvel, qacc = _generalized_motion([clips[i] for i in batch], smooth_s)
         if frame_physics is not None:
-            physics = frame_physics(qpos, qvel, qacc)
+            physics = frame_physics(*_generalized_motion([clips[i] for i in batch], smooth_s, device))
         else:
-            physics = _mujoco_frame_physics(model, support, qpos, qvel, qacc)
+            motion = _generalized_motion([clips[i] for i in batch], smooth_s, torch.device("cpu"))
+            physics = _mujoco_frame_physics(model, support, *(values.numpy() for values in motion))
         torques = support.hinge_torques(physics).cpu().numpy()
         return np.split(torques, np.cumsum([clips[i].num_frames for i in batch])[:-1])
 
