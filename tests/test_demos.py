@@ -90,6 +90,25 @@ def test_a_killed_and_resumed_writer_gives_the_same_shards(tmp_path, kill_after)
     assert not list((tmp_path / "resumed").glob(".shard_*"))
 
 
+def test_the_manifest_on_disk_is_the_writers_after_every_shard_and_every_attempt_without_items(tmp_path):
+    """The manifest is rewritten from cached shard lines: what is on disk must still be the
+    writer's whole manifest, also once an attempt that kept nothing is added to the last shard."""
+    writer = DemoWriter(tmp_path / "demos", CONFIG, tracker="sha256:abc", clips=["clip0", "clip1", "clip2"], shard_steps=20)
+
+    def on_disk() -> dict:
+        return json.loads((tmp_path / "demos" / "manifest.json").read_text())
+
+    for n, item in enumerate(_items()):
+        writer.add_attempt(f"attempt{n}", [item], steps=item.steps)
+        if writer.manifest["shards"]:
+            assert on_disk() == writer.manifest
+    writer.close()
+    writer.add_attempt("failed", [], steps=3)  # kept nothing: recorded with the last shard
+    writer.close()
+    assert on_disk() == writer.manifest and "failed" in on_disk()["shards"][-1]["attempts"]
+    assert len(on_disk()["shards"]) >= 3 and DemoDataset(tmp_path / "demos").verify() == []
+
+
 def test_a_damaged_shard_is_found_and_rewritten_on_resume(tmp_path):
     items = _items()
     _write(tmp_path / "demos", items)

@@ -111,6 +111,22 @@ def _folder_checksum(folder: Path) -> str:
     return digest.hexdigest()
 
 
+def _manifest_text(manifest: dict, shard_texts: dict[str, str] | None = None) -> str:
+    """The manifest as JSON, its entries one per line and each shard compact on a line of its own.
+    ``shard_texts`` caches each shard's line by name: a job rewrites its manifest after every
+    shard, and at InterHuman scale (463 shards, 26 MB of items) encoding it whole every time took
+    343 s of the writer thread over the job on this project's CPU (quadratic in the shards, and
+    holding the GIL the job's main thread needs), its new shard's line alone about a millisecond."""
+    shard_texts = {} if shard_texts is None else shard_texts
+    lines = []
+    for shard in manifest["shards"]:
+        if shard["name"] not in shard_texts:
+            shard_texts[shard["name"]] = json.dumps(shard, separators=(",", ":"))
+        lines.append(shard_texts[shard["name"]])
+    header = json.dumps({key: value for key, value in manifest.items() if key != "shards"}, indent=1)
+    return header[: -len("\n}")] + ',\n "shards": [\n' + ",\n".join(lines) + "\n ]\n}\n"
+
+
 class DemoWriter:
     """Adds items to a dataset folder shard by shard; reopening the folder resumes it."""
 
@@ -123,6 +139,7 @@ class DemoWriter:
         self._buffer: list[DemoItem] = []
         self._buffered_attempts: list[str] = []
         self._buffered_attempt_steps: dict[str, int] = {}
+        self._shard_texts: dict[str, str] = {}  # each written shard's manifest line (_manifest_text)
         self.dropped: list[str] = []
         for stale in self.out.glob(".shard_*"):  # a shard being written when the job died
             shutil.rmtree(stale, ignore_errors=True)
@@ -194,6 +211,7 @@ class DemoWriter:
             if self._buffered_attempts and self.manifest["shards"]:
                 self.manifest["shards"][-1].setdefault("attempts", []).extend(self._buffered_attempts)
                 self.manifest["shards"][-1].setdefault("attempt_steps", {}).update(self._buffered_attempt_steps)
+                self._shard_texts.pop(self.manifest["shards"][-1]["name"], None)  # its line changed
                 self._buffered_attempts, self._buffered_attempt_steps = [], {}
                 self._write_manifest()
             return
@@ -236,7 +254,7 @@ class DemoWriter:
 
     def _write_manifest(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(self.out / MANIFEST, json.dumps(self.manifest, indent=1) + "\n")
+        atomic_write_text(self.out / MANIFEST, _manifest_text(self.manifest, self._shard_texts))
 
     def close(self) -> None:
         self.flush()
@@ -351,5 +369,5 @@ def merge_ranks(folder: str | os.PathLike) -> dict:
             shards.append({**shard, "name": f"{name}/{shard['name']}", "index": len(shards)})
     manifest = {"format": FORMAT, "config": {**base, "merged_ranks": world_size}, "tracker": parts[0]["tracker"], "clips": clips,
                 "shard_steps": parts[0]["shard_steps"], "shards": shards}  # fmt: skip
-    atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    atomic_write_text(folder / MANIFEST, _manifest_text(manifest))
     return manifest
