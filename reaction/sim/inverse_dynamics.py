@@ -126,6 +126,7 @@ def _generalized_motion(clips: list[InteractionClip], smooth_s: float, device: t
     if any(clip.fps != fps for clip in clips):
         raise ValueError("the clips of one batch share a frame rate")
     H, dt = HUMANOIDS_PER_WORLD, 1.0 / fps
+
     def gather(name: str) -> torch.Tensor:
         return torch.from_numpy(np.concatenate([getattr(clip, name) for clip in clips], axis=1)).to(device, torch.float64)
 
