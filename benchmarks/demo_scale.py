@@ -205,8 +205,11 @@ def run(args: DemoScaleArgs) -> dict:
               "hours_of_clips": sum(c.duration_s for c in clips) / 3600, "pair_steps": pair_steps, "keep_all": args.keep_all,
               "synthetic_clip_build_s": clip_s, "target_s": 600, "finished": False}  # fmt: skip
     # The bare rate first, so that a run cut off by a time limit still has its reference.
+    bare_start = time.perf_counter()
     bare_rate, bare_load = _bare_rate(args, clips)
-    result.update({"bare_sim_pair_steps_per_s": bare_rate, "target_share_of_bare": 0.75, "solver_load": {"bare": bare_load}})
+    # Before the job's own clock starts: what a time limit around the whole run must leave room for.
+    result.update({"bare_sim_pair_steps_per_s": bare_rate, "bare_measurement_s": time.perf_counter() - bare_start,
+                   "target_share_of_bare": 0.75, "solver_load": {"bare": bare_load}})  # fmt: skip
     gc.collect()
     if device.type == "cuda":
         torch.cuda.empty_cache()
