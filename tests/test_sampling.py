@@ -414,3 +414,39 @@ def test_foot_placement_moves_the_swinging_foot_by_the_gain_times_the_capture_po
         assert not offsets[0, :, 0, 0, planted_hip].any(), "the planted leg keeps its targets"
     finally:
         tracker.close()
+
+
+def test_equalities_switched_per_step_roll_out_as_they_advance_and_a_hand_grip_holds():
+    """``eq_active`` per control step: MuJoCo's rollout and the step-by-step advance give the same
+    states, and the probe's hand grip, switched on a quarter metre before high_five's hands meet,
+    pulls that pair of hands together."""
+    from benchmarks.hand_grip_probe import grip_rollout, hand_pair_distance
+    from reaction.humanoid.kinematics import HumanoidKinematics
+
+    clip = builtin_clips(["high_five"])[0]
+    distance = hand_pair_distance(clip.body_pos_w)  # (T, 4)
+    closest, pair = np.unravel_index(distance.argmin(), distance.shape)
+    frame = int(np.flatnonzero(distance[:closest, pair] > 0.25)[-1])  # the hands still a quarter metre apart
+    holds = np.zeros_like(distance, dtype=bool)
+    holds[:, pair] = True
+    steps = 20
+    ends = {}
+    for grip in (False, True):
+        engine = grip_rollout(holds if grip else None, threads=1)
+        try:
+            start = engine.initial_state(
+                clip.root_pos_w[:, frame], clip.root_quat_w[:, frame], clip.joint_angles[:, frame],
+                clip.body_lin_vel_w[:, frame, 0], clip.body_ang_vel_w[:, frame, 0], clip.joint_velocities[:, frame],
+            )  # fmt: skip
+            targets = np.moveaxis(clip.joint_angles[:, frame + 1 : frame + 1 + steps], 0, 1)[None]
+            rolled = engine.rollout(start, targets)
+            _, advanced, _ = engine.advance(start, targets)
+            assert np.array_equal(rolled, advanced)
+            c = engine.coordinates(rolled[0, -1])
+            body_pos, _ = HumanoidKinematics().forward(*(torch.from_numpy(a) for a in (c.root_pos_w, c.root_quat_w, c.joint_angles)))  # (2, 24, 3)
+            ends[grip] = hand_pair_distance(body_pos.numpy()[:, None])[0, pair]
+        finally:
+            engine.close()
+    # 0.31 m apart at the start; after 0.67 s about 0.07 m held (a soft constraint against the arms'
+    # PD), 0.18 m free.
+    assert ends[True] < 0.1 and ends[False] > 2 * ends[True], ends

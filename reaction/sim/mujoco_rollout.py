@@ -158,29 +158,38 @@ class MujocoRollout:
         )
 
     # ------------------------------------------------------------------------------------------
-    def rollout(self, start: WorldState, pd_targets: np.ndarray) -> np.ndarray:
+    def rollout(self, start: WorldState, pd_targets: np.ndarray, eq_active: np.ndarray | None = None) -> np.ndarray:
         """Roll every start state out under its PD targets (B, T, H, 69) rad, each held for one
         control step; returns the physics states after each control step (B, T, nstate).
+        ``eq_active`` (B, T, neq) bool, if given, switches the model's equality constraints per
+        control step (a model built with constraints that switch, such as a grip between the
+        partners' hands); such a model takes it on every call, since the threads' data keep the
+        last values.
 
         The end states' warm starts are not returned by MuJoCo's rollout: continue a chosen
         trajectory with ``advance``, which replays it and returns the full ``WorldState``."""
         batch, steps = pd_targets.shape[:2]
         if len(start) != batch:
             raise ValueError(f"{len(start)} start states for {batch} target sequences")
-        control = np.repeat(pd_targets.reshape(batch, steps, -1).astype(np.float64), self.decimation, axis=1)
+        control = pd_targets.reshape(batch, steps, -1).astype(np.float64)
+        spec = mujoco.mjtState.mjSTATE_CTRL
+        if eq_active is not None:
+            control = np.concatenate([control, eq_active.astype(np.float64)], axis=-1)
+            spec |= mujoco.mjtState.mjSTATE_EQ_ACTIVE
         states, _ = self._pool.rollout(
-            [self.model] * batch, self._datas, start.physics, control, initial_warmstart=start.warmstart,
-            control_spec=mujoco.mjtState.mjSTATE_CTRL,
+            [self.model] * batch, self._datas, start.physics, np.repeat(control, self.decimation, axis=1),
+            initial_warmstart=start.warmstart, control_spec=spec,
         )  # fmt: skip
         return states[:, self.decimation - 1 :: self.decimation]
 
     def advance(
-        self, start: WorldState, pd_targets: np.ndarray, contact_forces: bool = False
+        self, start: WorldState, pd_targets: np.ndarray, contact_forces: bool = False, eq_active: np.ndarray | None = None
     ) -> tuple[WorldState, np.ndarray, np.ndarray] | tuple[WorldState, np.ndarray, np.ndarray, ContactForces]:
         """Step each world (B) through its targets (B, T, H, 69) one substep at a time, carrying the
-        warm start: the exact continuation of ``rollout``. Returns the end states, the physics state
-        after each control step (B, T, nstate) and the actuator torques (B, T, H, 69) N*m, and with
-        ``contact_forces`` the contact forces of each control step's last substep."""
+        warm start: the exact continuation of ``rollout`` (``eq_active`` as there). Returns the end
+        states, the physics state after each control step (B, T, nstate) and the actuator torques
+        (B, T, H, 69) N*m, and with ``contact_forces`` the contact forces of each control step's
+        last substep."""
         batch, steps = pd_targets.shape[:2]
         H, B = HUMANOIDS_PER_WORLD, sk.NUM_BODIES
         data = self._scratch
@@ -194,6 +203,8 @@ class MujocoRollout:
             data.qacc_warmstart[:] = start.warmstart[b]
             for t in range(steps):
                 data.ctrl[:] = pd_targets[b, t].reshape(-1)
+                if eq_active is not None:
+                    data.eq_active[:] = eq_active[b, t]
                 for _ in range(self.decimation):
                     mujoco.mj_step(self.model, data)
                 mujoco.mj_getState(self.model, data, physics[b, t], STATE_SPEC)
