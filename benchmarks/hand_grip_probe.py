@@ -12,8 +12,9 @@ steps where the reference hands are within ``grip_m`` of each other, and then th
 are held together, with no limit on the force. The project's simulation has no grip: this module
 adds one for the measurement alone, by wrapping the paired world's builder while ``MujocoRollout``
 builds its model, and runs the sampling tracker on a window of each clip that starts where its
-hands meet, with and without the grip, one core per run. It reports the seconds each partner stays
-within 0.5 m of its reference and the simulated hand distance while a pair holds.
+hands meet, with the grip and with the project's own model (the hands' contacts on), one core per
+run. It reports the seconds each partner stays within 0.5 m of its reference and the simulated
+hand distance while a pair holds.
 """
 
 from __future__ import annotations
@@ -119,8 +120,9 @@ def track_window(args: HandGripProbeArgs, name: str, seed: int, grip: bool) -> d
     holds = hand_pair_distance(window.body_pos_w) < args.grip_m
     tracker = SamplingTracker(SamplingTrackerConfig(samples=args.samples, seed=seed), threads=1)
     try:
-        tracker.engine.close()
-        tracker.engine = grip_rollout(holds if grip else None)
+        if grip:  # without it, the project's own model: the hands touch and push as always
+            tracker.engine.close()
+            tracker.engine = grip_rollout(holds)
         result = tracker.track(window)
     finally:
         tracker.close()
