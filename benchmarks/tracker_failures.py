@@ -5,7 +5,9 @@
 
 The training environment (random start times, early termination, resets) is stepped under the
 checkpoint's policy and, from the same first states, under plain reference PD (zero residual
-actions); later resets follow each one's failures. Hard-motion sampling is off: clips are drawn
+actions); later resets follow each one's failures. ``--action-noise K...`` adds runs under the
+policy's mean plus K times its learned std times Gaussian draws, the exploration PPO trains under
+at K = 1: how many of the training's failures the noise makes. Hard-motion sampling is off: clips are drawn
 as the library weights them. A humanoid counts as touching its partner at a step when a partner
 contact force above 1 N acted on any of its bodies within the last ``contact_window`` steps; the
 failure rate is then split into touching and apart, which tells whether failures come from the
@@ -39,13 +41,15 @@ class TrackerFailuresArgs:
     """run with the reference's PD feed-forward in the residual's offset (``TrackingTaskConfig.torque_feedforward``
     and ``velocity_feedforward`` at 1), whatever the checkpoint was trained with: reference PD then
     means targets that produce the reference's torques"""
+    action_noise: tuple[float, ...] = ()
+    """also run the policy with this many learned stds of Gaussian exploration noise (1: PPO's own)"""
     json: Path | None = None
 
 
 def run(args: TrackerFailuresArgs) -> dict:
     from reaction.humanoid import skeleton as sk
     from tasks.tracking.clips import load_clips
-    from tasks.tracking.policy import load_tracker, torch_device
+    from tasks.tracking.policy import learned_action_std, load_tracker, torch_device
 
     if args.num_envs < 2 or args.num_envs % 2:
         raise ValueError(f"--num-envs counts humanoids and must be even (two per world), got {args.num_envs}")
@@ -56,8 +60,11 @@ def run(args: TrackerFailuresArgs) -> dict:
     saved, task, env, vec_env, actor = loaded.saved, loaded.task, loaded.env, loaded.vec_env, loaded.actor
     worlds, clip_count = env.num_worlds, len(clips)
 
-    def rollout(policy: bool) -> dict:
-        env.generator.manual_seed(task.seed)  # both rollouts start from the same states (later resets follow their failures)
+    std = learned_action_std(saved, device)
+
+    def rollout(policy: bool, noise: float = 0.0) -> dict:
+        env.generator.manual_seed(task.seed)  # every rollout starts from the same states (later resets follow their failures)
+        noise_generator = torch.Generator(device=device).manual_seed(task.seed + 1)
         obs = env.reset_all()
         steps_since_contact = torch.full((worlds, 2), args.contact_window + 1, dtype=torch.long, device=device)
         failures = torch.zeros(2, device=device)  # [touching, apart]
@@ -67,6 +74,8 @@ def run(args: TrackerFailuresArgs) -> dict:
         with torch.inference_mode():
             for _ in range(args.steps):
                 actions = actor(vec_env.flatten_observations(obs)).view(worlds, 2, -1) if policy else torch.zeros(worlds, 2, sk.NUM_DOFS, device=device)
+                if noise:
+                    actions = actions + noise * std * torch.randn(actions.shape, generator=noise_generator, device=device)
                 obs, _, world_done, time_out, _ = env.step(actions, auto_reset=False)
                 touched = env.sim.partner_force_w.norm(dim=-1).amax(-1) > CONTACT_FORCE_N  # (W, 2)
                 steps_since_contact = torch.where(touched, torch.zeros_like(steps_since_contact), steps_since_contact + 1)
@@ -98,6 +107,8 @@ def run(args: TrackerFailuresArgs) -> dict:
         "feedforward": args.feedforward,
         "policy": rollout(policy=True),
         "reference_pd": rollout(policy=False),
+        "learned_action_std_mean": float(std.mean()),
+        "policy_with_noise": {f"{noise:g}": rollout(policy=True, noise=noise) for noise in args.action_noise},
     }
     text = json.dumps(result, indent=2)
     print(text)

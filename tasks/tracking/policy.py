@@ -76,6 +76,14 @@ def build_actor(saved: dict, example_obs, device: torch.device, source: Path):
     return actor.eval()
 
 
+def learned_action_std(saved: dict, device: torch.device) -> torch.Tensor:
+    """(69,) the policy's exploration std in action units, from a checkpoint's actor (rsl-rl keeps
+    either the std itself or its log, by ``noise_std_type``)."""
+    std_key = next(k for k in saved["actor_state_dict"] if k.startswith("distribution.") and "std" in k)
+    std = saved["actor_state_dict"][std_key].float().to(device)
+    return std.exp() if "log_std" in std_key else std
+
+
 def load_policy(checkpoint: Path, example_obs, device: torch.device):
     """The trained actor and the checkpoint's infos (task and PPO configs)."""
     saved = read_checkpoint(checkpoint)

@@ -44,7 +44,7 @@ from reaction.math import device_indices
 from reaction.metrics.tracking import SUCCESS_BODIES
 from reaction.motion.clip import InteractionClip
 from tasks.tracking.demos import DemoJobConfig, kept_window
-from tasks.tracking.policy import load_tracker, read_checkpoint
+from tasks.tracking.policy import learned_action_std, load_tracker, read_checkpoint
 
 if TYPE_CHECKING:
     from reaction.sim.paired import PairedSimulation
@@ -133,9 +133,7 @@ def generate_demos_rl(
     # the same size, and the policy's matrix products round as they did in the uninterrupted run.
     worlds = min(num_worlds, len(attempts))
     loaded = load_tracker(checkpoint, clips, worlds, device, random_start=False, hard_motion_sampling=False)
-    std_key = next(k for k in saved["actor_state_dict"] if k.startswith("distribution.") and "std" in k)
-    std = saved["actor_state_dict"][std_key].float().to(loaded.env.device)
-    std = std.exp() if "log_std" in std_key else std
+    std = learned_action_std(saved, loaded.env.device)
     if check_every is None:
         # On a GPU a check drains the device's queue of launches; on the CPU it costs next to
         # nothing beside a step, and an attempt over its end idles until the next one. A resumed
