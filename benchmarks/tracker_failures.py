@@ -6,9 +6,9 @@
 The training environment (random start times, early termination, resets) is stepped under the
 checkpoint's policy and, from the same first states, under plain reference PD (zero residual
 actions); later resets follow each one's failures. ``--action-noise K...`` adds runs under the
-policy's mean plus K times its learned std times Gaussian draws, the exploration PPO trains under
-at K = 1: how many of the training's failures the noise makes. Hard-motion sampling is off: clips are drawn
-as the library weights them. A humanoid counts as touching its partner at a step when a partner
+policy's mean plus K times its learned std times Gaussian draws (K = 1 is PPO's own exploration),
+which tells how many of the training's failures the noise makes. Hard-motion sampling is off:
+clips are drawn as the library weights them. A humanoid counts as touching its partner at a step when a partner
 contact force above 1 N acted on any of its bodies within the last ``contact_window`` steps; the
 failure rate is then split into touching and apart, which tells whether failures come from the
 interaction (retargeted partners that overlap, a push) or from the tracking itself.
