@@ -50,6 +50,7 @@ def run(args: TrackerFailuresArgs) -> dict:
     from reaction.humanoid import skeleton as sk
     from tasks.tracking.clips import load_clips
     from tasks.tracking.policy import learned_action_std, load_tracker, torch_device
+    from tasks.tracking.terms import power_penalty
 
     if args.num_envs < 2 or args.num_envs % 2:
         raise ValueError(f"--num-envs counts humanoids and must be even (two per world), got {args.num_envs}")
@@ -71,12 +72,14 @@ def run(args: TrackerFailuresArgs) -> dict:
         humanoid_steps = torch.zeros(2, device=device)
         clip_failures = torch.zeros(clip_count, device=device)
         clip_steps = torch.zeros(clip_count, device=device)
+        power_sum = torch.zeros((), device=device)  # W, summed over humanoid steps: what the power penalty sees
         with torch.inference_mode():
             for _ in range(args.steps):
                 actions = actor(vec_env.flatten_observations(obs)).view(worlds, 2, -1) if policy else torch.zeros(worlds, 2, sk.NUM_DOFS, device=device)
                 if noise:
                     actions = actions + noise * std * torch.randn(actions.shape, generator=noise_generator, device=device)
                 obs, _, world_done, time_out, _ = env.step(actions, auto_reset=False)
+                power_sum += power_penalty(env.sim.joint_torque, env.sim.joint_velocities).sum()
                 touched = env.sim.partner_force_w.norm(dim=-1).amax(-1) > CONTACT_FORCE_N  # (W, 2)
                 steps_since_contact = torch.where(touched, torch.zeros_like(steps_since_contact), steps_since_contact + 1)
                 touching = steps_since_contact <= args.contact_window
@@ -92,6 +95,7 @@ def run(args: TrackerFailuresArgs) -> dict:
         return {
             "failures": int(total_failures),
             "failures_per_humanoid_step": total_failures / total_steps,
+            "mean_power_w": float(power_sum) / (worlds * 2 * args.steps),
             "touching_partner": {"humanoid_steps": int(humanoid_steps[0]), "failures": int(failures[0]), "failures_per_humanoid_step": float(failures[0] / humanoid_steps[0].clamp_min(1))},
             "apart": {"humanoid_steps": int(humanoid_steps[1]), "failures": int(failures[1]), "failures_per_humanoid_step": float(failures[1] / humanoid_steps[1].clamp_min(1))},
             "failures_per_humanoid_step_by_clip": {clip.name: float(clip_failures[i] / clip_steps[i]) if clip_steps[i] > 0 else None for i, clip in enumerate(clips)},

@@ -7,7 +7,7 @@ so that their curves compare at (about) equal env steps.
 Converts the CMU salsa pairs into OUT/clips on the GPU while a short warm-up run compiles the
 kernels, then trains every variant on salsa 01-07 plus the built-in interactions (logs, curves and
 the exported tracker in OUT/NAME), and plots them together (OUT/variants.png, .json). Without
---variant it runs the comparison in assets/tracker/in_progress/README.md.
+--variant it compares the current settings with the candidates in DEFAULT_VARIANTS.
 """
 
 from __future__ import annotations
@@ -19,9 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 DEFAULT_VARIANTS = (
-    "previous=--ppo.init-std 0.15 --ppo.entropy-coef 0 --ppo.learning-rate 1e-4 --ppo.clipped-value-loss",
     "chosen=",
+    # positions relative to the pelvis, as mjlab and ProtoMotions reward them: a drifted root no longer zeroes the pose's reward
     "chosen_local=--task.rewards.local-position-weight 0.2 --task.rewards.position-weight 0.3",
+    "mirror=--mirror",
+    # at -1e-4 about two thirds of the power penalty is the exploration noise's (cpu_tracker_failures_noise_872.json)
+    "low_power=--task.rewards.power-weight -0.00002",
 )
 
 
