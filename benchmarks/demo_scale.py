@@ -241,7 +241,7 @@ def run(args: DemoScaleArgs) -> dict:
         if args.json is not None:
             atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
 
-    def progress(key: str, kept_items: int) -> None:
+    def progress(key: str, kept_items: int, steps: int) -> None:
         done["attempts"] += 1
         done["items"] += kept_items
         if done["attempts"] % args.num_worlds == 0:

@@ -209,10 +209,12 @@ def test_generated_demos_replay_exactly_and_a_killed_job_resumes_to_the_same_sha
     from tasks.tracking.demos import DemoJobConfig, kept_window
     from tasks.tracking.sampling import SamplingTracker, SamplingTrackerConfig
 
-    _generate(tmp_path / "whole", short_clips)
+    reported = []  # what the progress bar is fed: attempt, items kept, control steps searched
+    _generate(tmp_path / "whole", short_clips, progress=lambda key, items, steps: reported.append((key, items, steps)))
     dataset = DemoDataset(tmp_path / "whole")
     records = list(dataset.items())
     assert len(records) == 4 and dataset.verify() == []  # 2 clips x 2 attempts, each tracked to its end here
+    assert reported == [(f"{clip.name}#{attempt}", 1, clip.num_frames - 1) for clip in short_clips for attempt in (0, 1)]
     # A demo replays exactly: its actions from its first state give its states.
     tracker = SamplingTracker(SamplingTrackerConfig(samples=8, elites=2), threads=1)
     record, arrays = records[0]
@@ -280,7 +282,9 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
 
     timings: dict[str, float] = {}
     during: list[tuple[float, float]] = []  # the physics totals as the job runs (a killed job's last report)
-    run(tmp_path / "whole", timings=timings, on_step=lambda sim: during.append((timings["physics_s"], timings["simulated_pair_steps"])))
+    reported: dict[str, int] = {}  # each attempt's control steps, as the progress bar is fed them
+    writer = run(tmp_path / "whole", timings=timings, on_step=lambda sim: during.append((timings["physics_s"], timings["simulated_pair_steps"])),
+                 progress=lambda key, items, steps: reported.__setitem__(key, steps))  # fmt: skip
     # The solver's own time is part of the simulate loop's; 4 attempts in chunks of 3 worlds.
     assert 0 < timings["physics_s"] < timings["simulate_s"]
     assert timings["simulated_pair_steps"] > 0 and timings["simulated_pair_steps"] % 3 == 0
@@ -288,6 +292,7 @@ def test_rl_tracker_demos_are_batched_and_a_killed_job_resumes_to_the_same_shard
     assert during[len(during) // 2][1] == 3 * (len(during) // 2)  # the steps before that step's check
     dataset = DemoDataset(tmp_path / "whole")
     assert dataset.manifest["tracker"].startswith("rl:") and dataset.verify() == []
+    assert reported == writer.attempt_steps_done() and len(reported) == 4
     records = list(dataset.items())
     assert {(r["clip"], r["attempt"]) for r, _ in records} <= {(c.name, a) for c in short_clips for a in (0, 1)} and records
     # Attempts of one clip differ by the exploration noise.

@@ -91,14 +91,21 @@ def run_demos_generate(args: DemosGenerateArgs) -> int:
     clips = load_clips(args.motions, args.builtin)
     sampling = dataclasses.replace(args.sampling, samples=args.samples, elites=min(args.sampling.elites, args.samples))
     sampling.validate()
-    kept = {"attempts": 0, "items": 0}
+    kept = {"attempts": 0, "items": 0, "steps": 0}
+    attempts_per_clip: dict[str, int] = {}
     with tqdm(total=len(clips) * args.job.attempts, desc="attempts", unit="attempt") as bar:
 
-        def progress(key: str, items: int) -> None:
+        def progress(key: str, items: int, steps: int) -> None:
             kept["attempts"] += 1
             kept["items"] += items
-            bar.set_postfix(kept=f"{kept['items']}/{kept['attempts']}", last=key)
-            bar.update(1)
+            kept["steps"] += steps
+            clip = key.rpartition("#")[0]
+            attempts_per_clip[clip] = attempts_per_clip.get(clip, 0) + 1
+            clips_done = sum(count == args.job.attempts for count in attempts_per_clip.values())
+            elapsed = bar.format_dict["elapsed"]
+            bar.set_postfix(clips=f"{clips_done}/{len(clips)}", kept=f"{kept['items']}/{kept['attempts']}",
+                            pair_steps_per_s=f"{kept['steps'] / max(elapsed, 1e-9):.0f}", last=key, refresh=False)  # fmt: skip
+            bar.update(1)  # draws the bar with the new counts
 
         rank, world_size = args.partition()
         if args.tracker == "sampling":

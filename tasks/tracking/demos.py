@@ -94,7 +94,7 @@ def generate_demos(
     config: DemoJobConfig,
     sampling: SamplingTrackerConfig,
     threads: int | None = None,
-    progress: Callable[[str, int], None] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
     stop_after_attempts: int | None = None,
     rank: int = 0,
     world_size: int = 1,
@@ -103,7 +103,8 @@ def generate_demos(
 ) -> DemoWriter:
     """Run every (clip, attempt) not yet in ``out`` and write what it keeps (the search on
     ``device``, ``clips_at_once`` attempts searched together: see ``SamplingTracker``).
-    ``progress(key, kept items)`` is called after each attempt; ``stop_after_attempts`` ends the
+    ``progress(key, kept items, control steps)`` is called after each attempt (the search tracks a
+    clip to its end: its frames less one); ``stop_after_attempts`` ends the
     job early, as a kill would (for tests: the buffered items are not written).
 
     Split over ``world_size`` processes, rank r tracks clips r, r + W, ... into
@@ -139,7 +140,7 @@ def generate_demos(
                 writer.add_attempt(key, items)
                 ran += 1
                 if progress is not None:
-                    progress(key, len(items))
+                    progress(key, len(items), clip.num_frames - 1)
         if not stopping_early:
             writer.close()
     finally:

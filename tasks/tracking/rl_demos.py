@@ -64,7 +64,7 @@ def generate_demos_rl(
     device: str = "cpu",
     num_worlds: int = 64,
     action_noise: float = 1.0,
-    progress: Callable[[str, int], None] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
     stop_after_attempts: int | None = None,
     rank: int = 0,
     world_size: int = 1,
@@ -158,12 +158,13 @@ def generate_demos_rl(
             return
         try:
             items = _kept_items(clips[attempt.clip], attempt.attempt, attempt.first_frame, recorded, config)
-            writer.add_attempt(attempt.key, items, steps=_steps_run(recorded["distance"], config.threshold_m))
+            steps = _steps_run(recorded["distance"], config.threshold_m)
+            writer.add_attempt(attempt.key, items, steps=steps)
         except BaseException:
             writer_failed.append(attempt.key)
             raise
         if progress is not None:
-            progress(attempt.key, len(items))
+            progress(attempt.key, len(items), steps)
 
     # One writer thread: attempts are cut, checked, hashed and written while the device steps on.
     # They are handed over in the queue's order, so the shards are those of a job without the
