@@ -208,12 +208,7 @@ class PhysicsTimer:
 
     def seconds(self) -> float:
         """Physics time of the timed steps so far (s); on a GPU this waits for the device."""
-        if self._events:
-            # Folded into a host total, so a long job keeps no more than one batch of events.
-            self._host_s += sum(wp.get_event_elapsed_time(begin, end) for begin, end in self._events) / 1e3
-            self.folded_steps += len(self._events)
-            self._events.clear()
-        return self._host_s
+        return self._fold(len(self._events))
 
     def finished_seconds(self) -> float:
         """Physics time of the timed steps the device has finished so far (s), without waiting:
@@ -221,10 +216,15 @@ class PhysicsTimer:
         finished = 0
         while finished < len(self._events) and self._events[finished][1] is not None and self._events[finished][1].is_complete:
             finished += 1
-        if finished:
-            self._host_s += sum(wp.get_event_elapsed_time(begin, end) for begin, end in self._events[:finished]) / 1e3
-            self.folded_steps += finished
-            del self._events[:finished]
+        return self._fold(finished)
+
+    def _fold(self, count: int) -> float:
+        """Adds the first ``count`` steps' events into the host total (waiting for them) and drops
+        them, so that a long job keeps no more than one batch of events; returns the total."""
+        if count:
+            self._host_s += sum(wp.get_event_elapsed_time(begin, end) for begin, end in self._events[:count]) / 1e3
+            self.folded_steps += count
+            del self._events[:count]
         return self._host_s
 
 
